@@ -623,7 +623,13 @@ impl Controller {
 
     /// Stage 1 (eq. 6) for tick `k` from measured state `x` (used only when there is no
     /// previous plan to anchor at, eq. 22). A no-op for DMPC. Callers time it.
-    pub fn stage1(&mut self, k: u64, x: &State) {
+    ///
+    /// Stage 1 is decoupled from the other robots, except that `neighbours` which
+    /// stand still as obstacles (gone or silent robots, held where they stop; see
+    /// [`Controller::standing`]) are obstacles of the warm start too: a robot that will
+    /// not move is part of the room, and a warm start through it would pull Stage 2
+    /// (consistency tube) into a stall behind it.
+    pub fn stage1(&mut self, k: u64, x: &State, neighbours: &[Neighbour<'_>]) {
         self.stage1_report = StageReport::default();
         self.stage1_failed = false;
         if self.cfg.kind != ControllerKind::DiDtmpc {
@@ -635,6 +641,7 @@ impl Controller {
             self.warm = None;
             return;
         }
+        let standing = self.standing(neighbours);
         let n = self.cfg.horizon;
         let mut xs = vec![[0.0; 3]; n + 1];
         let mut us = vec![[0.0; 2]; n];
@@ -645,7 +652,8 @@ impl Controller {
                 false
             }
             _ => {
-                self.heuristic(self.goal, anchor, self.cfg.delta, &[], &mut xs, &mut us);
+                let around: Vec<[f64; 2]> = standing.iter().map(|d| d.0).collect();
+                self.heuristic(self.goal, anchor, self.cfg.delta, &around, &mut xs, &mut us);
                 true
             }
         };
@@ -665,6 +673,7 @@ impl Controller {
             warm: &[],
             neighbours: &[],
             lin_p: &[],
+            discs: &standing,
             fallback_us: &[],
         };
         let iters = if cold { COLD_ITERATIONS } else { 1 };
@@ -789,6 +798,7 @@ impl Controller {
             warm: &warm_states,
             neighbours: &self.nb_rows,
             lin_p: &self.rh_terms,
+            discs: &[],
             fallback_us: &fallback_us,
         };
         let (min_it, max_it) = if cold {
@@ -1081,6 +1091,32 @@ impl Controller {
     /// tracking error), and it can move around the neighbour or away from it. Never
     /// below g' for the nominal, so that creeping stops there (true distance ≥ g' − r_p
     /// ≥ g_min); nearer than that the tick needs slack and falls back.
+    /// The obstacle-role neighbours whose plan stands still (held where they stop) as
+    /// Stage-1 discs: centre, and the clearance Stage 2 keeps from them with δ in place
+    /// of the tube radius, g' + δ + extra margin (relaxed like any Stage-1 obstacle
+    /// when the anchor is nearer).
+    fn standing(&self, neighbours: &[Neighbour<'_>]) -> Vec<([f64; 2], f64)> {
+        neighbours
+            .iter()
+            .filter_map(|nb| match nb.role {
+                NeighbourRole::Obstacle { extra_margin } => {
+                    let p0 = nb.plan.states.first()?;
+                    let still = nb
+                        .plan
+                        .states
+                        .iter()
+                        .all(|s| (s[0] - p0[0]).abs() < 1e-9 && (s[1] - p0[1]).abs() < 1e-9);
+                    let ok = still && p0[0].is_finite() && p0[1].is_finite();
+                    ok.then(|| {
+                        let r = self.g_prime + self.cfg.delta + extra_margin.max(0.0);
+                        ([p0[0], p0[1]], r)
+                    })
+                }
+                NeighbourRole::Cooperative => None,
+            })
+            .collect()
+    }
+
     fn obstacle_clearance(&self, x: &State, pj: State, extra_margin: f64) -> f64 {
         let full = self.g_prime + self.tube.r_p + extra_margin.max(0.0);
         let now = (x[0] - pj[0]).hypot(x[1] - pj[1]) - crate::ocp::RELAX_GAP;
@@ -1116,7 +1152,7 @@ impl Controller {
 
     /// Stage 1 then Stage 2.
     pub fn step(&mut self, k: u64, x: &State, neighbours: &[Neighbour<'_>]) -> TickOutput {
-        self.stage1(k, x);
+        self.stage1(k, x, neighbours);
         self.stage2(k, x, neighbours)
     }
 }

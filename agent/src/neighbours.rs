@@ -20,7 +20,12 @@
 //!   first two states) applied from the plan's first state for `stop_after` seconds —
 //!   not the plan's own point at that time, which assumes inputs that were never sent
 //!   (up to 0.2 m off when the robot was speeding up or braking). Inflated by
-//!   `v_max·dt` for the timing and the feedback term. A gone robot
+//!   `v_max·dt` for the timing and the feedback term. When plans it can have made
+//!   before its token went never arrived (m ≥ 1 of them, lost on the way), only the
+//!   first input of its last plan is known: it is held at that plan's second state,
+//!   inflated as well by how far it can drive from there, v_max·((m − 1)·dt +
+//!   stop_after) — a lost plan may have turned it anywhere (0.3 m at 5 Hz with the
+//!   default timeout). A gone robot
 //!   stays an obstacle for `gone_hold` ticks (default 300 = 60 s at 5 Hz), then is
 //!   forgotten; it comes back as soon as its token and fresh plans reappear.
 //! - Payloads that fail to decode, come from another protocol version or fleet, claim
@@ -226,8 +231,20 @@ impl NeighbourTable {
                     role: NeighbourRole::Cooperative,
                 });
             } else if gone || stale {
-                // Stopped where its gateway's timeout leaves it.
-                let hold = stop_point(newest, r.dt, r.stop_after);
+                // Stopped where its gateway's timeout leaves it. Its plans from after
+                // `newest` up to the tick before its token went may have been sent and
+                // lost; then only `newest`'s first input is known.
+                let lost = e
+                    .gone_at
+                    .map_or(0, |g| g.saturating_sub(1).saturating_sub(newest.k))
+                    .min(r.stale_after);
+                let (hold, extra) = if lost == 0 {
+                    (stop_point(newest, r.dt, r.stop_after), step)
+                } else {
+                    let s1 = newest.states.get(1).or(newest.states.last());
+                    let reach = r.v_max * ((lost - 1) as f64 * r.dt + r.stop_after);
+                    (s1.copied().unwrap_or_default(), step + reach)
+                };
                 let mut plan = newest.clone();
                 let n = plan.states.len();
                 plan.k = k;
@@ -235,7 +252,9 @@ impl NeighbourTable {
                 out.push(TickNeighbour {
                     id,
                     plan,
-                    role: NeighbourRole::Obstacle { extra_margin: step },
+                    role: NeighbourRole::Obstacle {
+                        extra_margin: extra,
+                    },
                 });
             } else {
                 late += 1;
@@ -394,6 +413,30 @@ mod tests {
         };
         let got = stop_point(&rev, 0.2, 0.6);
         assert!((got[0] - (s0[0] - 0.12 * s0[2].cos())).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_robot_whose_last_plan_may_be_lost_is_held_where_it_can_have_driven() {
+        // Plan of tick 3 at 0.5 m/s along x; the token goes at tick 5, so a plan of tick
+        // 4 may have been sent and lost: known up to its second state (x 0.1), then it
+        // may have driven anywhere within v_max·stop_after = 0.2 m.
+        let mut t = table();
+        t.on_presence(2, true, 0);
+        t.on_plan(2, &payload("f", 2, 3, 0.0)).expect("ok");
+        t.on_presence(2, false, 5);
+        let n = t.for_tick(5);
+        let NeighbourRole::Obstacle { extra_margin } = n[0].role else {
+            panic!("{:?}", n[0].role)
+        };
+        assert!(n[0].plan.states.iter().all(|s| (s[0] - 0.1).abs() < 0.003));
+        assert!((extra_margin - (0.1 + 0.2)).abs() < 1e-9, "{extra_margin}");
+        // Two plans unaccounted for: one more step of driving.
+        t.on_presence(2, true, 6);
+        t.on_presence(2, false, 6);
+        let NeighbourRole::Obstacle { extra_margin } = t.for_tick(6)[0].role else {
+            panic!()
+        };
+        assert!((extra_margin - (0.1 + 0.3)).abs() < 1e-9, "{extra_margin}");
     }
 
     #[test]

@@ -413,7 +413,7 @@ pub async fn run(
             (out, 0.0, 0.0)
         } else {
             let t0 = Instant::now();
-            ctl.stage1(k, &x_est);
+            ctl.stage1(k, &x_est, &neighbours);
             let stage1_ms = t0.elapsed().as_secs_f64() * 1e3;
             let t1 = Instant::now();
             let out = ctl.stage2(k, &x_est, &neighbours);

@@ -143,6 +143,9 @@ pub struct OcpData<'a> {
     pub neighbours: &'a [Option<NbRow>],
     /// Extra linear cost on p_κ, κ = 0..=N (empty: none).
     pub lin_p: &'a [[f64; 2]],
+    /// Obstacle discs of this solve only, beside the spec's (centre, tightened radius):
+    /// the neighbours that stand still, for Stage 1 (empty: none).
+    pub discs: &'a [([f64; 2], f64)],
     /// Inputs of the plan the tick falls back to (the shifted previous plan; empty:
     /// none): a second base of the line search, for ticks whose linearisation point is
     /// not that plan (cold starts, re-seeds).
@@ -430,7 +433,7 @@ impl Ocp {
             let p = [self.xs[k][0], self.xs[k][1]];
             // Local constraints as half-planes nᵀp ≤ rhs at the iterate, with their margin.
             self.local.clear();
-            for &(c, r) in &sp.obstacles {
+            for &(c, r) in sp.obstacles.iter().chain(d.discs) {
                 let r_eff = Self::obstacle_radius(sp, d, c, r);
                 let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
                 let dist = dx.hypot(dy);
@@ -582,18 +585,19 @@ impl Ocp {
     }
 
     /// The radius an obstacle disc of tightened radius `r` has in this solve: `r`, or,
-    /// when the anchor (the measured state) is already inside it, the anchor's distance
-    /// less [`RELAX_GAP`]. A real robot lands inside its tightened sets now and then (a
-    /// late command, a loaded CPU); with the full radius every solve would need slack,
-    /// every tick would fall back, and a braked robot would stay stuck there. Relaxed,
-    /// the plan may not come nearer than the robot is, and moves out as the cost wants.
+    /// when even the best start (the anchor moved outwards by [`Ocp::start_freedom`])
+    /// is inside it, that start's distance less [`RELAX_GAP`]. A real robot lands
+    /// inside its tightened sets now and then (a late command, a loaded CPU); with the
+    /// full radius every solve would need slack, every tick would fall back, and a
+    /// braked robot would stay stuck there. Relaxed, the plan may not come nearer than
+    /// the robot's tube already is, and moves out as the cost wants.
     /// By at most [`OcpSpec::relaxable`] (the agent's real-time margin; the tube radius
-    /// in lock step, where the true state may be up to r_p inside the nominal's
-    /// tightened set): each tick's relaxation starts from where the robot is, so
+    /// in lock step): each tick's relaxation starts from where the robot is, so
     /// tracking errors could otherwise ratchet it in, a few millimetres a tick. Beyond
     /// that the solve needs slack and the tick falls back.
     fn obstacle_radius(sp: &OcpSpec, d: &OcpData<'_>, c: [f64; 2], r: f64) -> f64 {
-        let now = (d.anchor[0] - c[0]).hypot(d.anchor[1] - c[1]) - RELAX_GAP;
+        let now = (d.anchor[0] - c[0]).hypot(d.anchor[1] - c[1]) + Self::start_freedom(sp)
+            - RELAX_GAP;
         if now.is_finite() {
             r.min(now).max(r - sp.relaxable.max(0.0))
         } else {
@@ -607,13 +611,27 @@ impl Ocp {
     fn workspace_bounds(sp: &OcpSpec, d: &OcpData<'_>, c: usize) -> [f64; 2] {
         let (lo, hi) = (sp.workspace[0][c], sp.workspace[1][c]);
         let (a, m) = (d.anchor[c], sp.relaxable.max(0.0));
+        let gap = RELAX_GAP - Self::start_freedom(sp);
         if a.is_finite() {
             [
-                lo.min(a - RELAX_GAP).max(lo - m),
-                hi.max(a + RELAX_GAP).min(hi + m),
+                lo.min(a - gap).max(lo - m),
+                hi.max(a + gap).min(hi + m),
             ]
         } else {
             [lo, hi]
+        }
+    }
+
+    /// How far the nominal start may be from the anchor: the tube radius r_p in Stage 2
+    /// ((18a)), 0 where x₀ is the anchor. A relaxation only needs to make up what the
+    /// start cannot: in lock step the true state is never more than r_p inside a
+    /// tightened set, so Stage 2 relaxes nothing there beyond the buffer, and the true
+    /// states keep d_safe.
+    fn start_freedom(sp: &OcpSpec) -> f64 {
+        if sp.kind == Kind::Stage2 {
+            sp.tube.0.max(0.0)
+        } else {
+            0.0
         }
     }
 
@@ -633,7 +651,7 @@ impl Ocp {
             if !p.iter().all(|c| c.is_finite()) {
                 return (f64::INFINITY, k as u32);
             }
-            for &(c, r) in &sp.obstacles {
+            for &(c, r) in sp.obstacles.iter().chain(d.discs) {
                 let r = Self::obstacle_radius(sp, d, c, r);
                 v = v.max(r - (p[0] - c[0]).hypot(p[1] - c[1]));
             }
@@ -656,5 +674,65 @@ impl Ocp {
             }
         }
         worst
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(kind: Kind, relaxable: f64) -> OcpSpec {
+        OcpSpec {
+            kind,
+            n: 2,
+            dt: 0.2,
+            integrator: Integrator::Rk4,
+            q: [1.0; 3],
+            r: [1.0; 2],
+            q_terminal: [1.0; 3],
+            obstacles: vec![([0.0, 0.0], 0.3)],
+            workspace: [[-1.0, -1.0], [1.0, 1.0]],
+            u_bounds: [[0.0, 0.5], [-1.0, 1.0]],
+            max_neighbours: 0,
+            consistency: [0.3; 3],
+            tube: (0.02, 0.1),
+            relaxable,
+        }
+    }
+
+    fn data(anchor: State) -> OcpData<'static> {
+        OcpData {
+            anchor,
+            goal: [0.0; 3],
+            gamma: None,
+            warm: &[],
+            neighbours: &[],
+            lin_p: &[],
+            discs: &[],
+            fallback_us: &[],
+        }
+    }
+
+    /// In Stage 2 the start may move r_p from the anchor, so an anchor up to r_p inside
+    /// a tightened disc (where lock step leaves a true state) relaxes nothing, and
+    /// deeper ones only by what the start cannot make up, within `relaxable`.
+    #[test]
+    fn relaxation_only_makes_up_what_the_start_cannot() {
+        let s2 = spec(Kind::Stage2, 0.02);
+        let r = Ocp::obstacle_radius(&s2, &data([0.285, 0.0, 0.0]), [0.0, 0.0], 0.3);
+        assert_eq!(r, 0.3);
+        let r = Ocp::obstacle_radius(&s2, &data([0.27, 0.0, 0.0]), [0.0, 0.0], 0.3);
+        assert!((r - (0.27 + 0.02 - RELAX_GAP)).abs() < 1e-12, "{r}");
+        let r = Ocp::obstacle_radius(&s2, &data([0.1, 0.0, 0.0]), [0.0, 0.0], 0.3);
+        assert!((r - 0.28).abs() < 1e-12, "bounded by relaxable: {r}");
+        // A fixed start (Stage 1, DMPC) relaxes to the anchor itself.
+        let s1 = spec(Kind::Dmpc, 1.0);
+        let r = Ocp::obstacle_radius(&s1, &data([0.285, 0.0, 0.0]), [0.0, 0.0], 0.3);
+        assert!((r - (0.285 - RELAX_GAP)).abs() < 1e-12, "{r}");
+        // The workspace likewise: 1 cm outside needs 1 cm − r_p, i.e. nothing.
+        let [_, hi] = Ocp::workspace_bounds(&s2, &data([1.01, 0.0, 0.0]), 0);
+        assert_eq!(hi, 1.0);
+        let [_, hi] = Ocp::workspace_bounds(&s1, &data([1.01, 0.0, 0.0]), 0);
+        assert!((hi - (1.01 + RELAX_GAP)).abs() < 1e-12, "{hi}");
     }
 }

@@ -123,7 +123,7 @@ pub fn run(s: &Scenario, opts: SimOptions) -> Result<SimResult, ControllerError>
                 })
                 .collect();
             let t0 = Instant::now();
-            ctl.stage1(k, &x[i]);
+            ctl.stage1(k, &x[i], &neighbours);
             let stage1_ms = ms(t0);
             let t1 = Instant::now();
             let out = ctl.stage2(k, &x[i], &neighbours);

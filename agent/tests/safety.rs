@@ -498,7 +498,7 @@ fn cpu_timing() {
                 })
                 .collect();
             let a = thread_cpu_ms();
-            ctl.stage1(k, &x[i]);
+            ctl.stage1(k, &x[i], &nbs);
             let b = thread_cpu_ms();
             let out = ctl.stage2(k, &x[i], &nbs);
             let c = thread_cpu_ms();
