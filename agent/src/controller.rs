@@ -75,7 +75,8 @@
 //!   safety constraint, blends of the step with the linearisation point and with the
 //!   fallback plan are tried and checked exactly (`Ocp::sqp`); this removed most
 //!   fallbacks.
-//! - **Fallback**: a QP failure, a safety slack > 1e-6 or a rollout that still violates
+//! - **Fallback**: a QP failure, a safety slack above half the linearisation buffer
+//!   (`ocp::SLACK_ACCEPT`) or a rollout that still violates
 //!   an exact safety constraint after the second iteration discards the fresh plan: the
 //!   tick publishes the shifted previous plan (its inputs shifted, u = 0 once exhausted —
 //!   braking in place, which the terminal hold of `Plan::state_at` already announces),
@@ -370,11 +371,8 @@ pub const TERMINAL_WEIGHT: f64 = 10.0;
 const ARRIVAL_RADIUS: f64 = 0.01;
 /// SQP iterations at the first tick (cold start).
 const COLD_ITERATIONS: u32 = 8;
-/// Safety slack above which a tick falls back [m].
-/// A safety slack up to the linearisation buffer only eats into the buffer: the QP's
-/// solution still meets the exact (unbuffered) linearised row. Beyond that the tick
-/// falls back.
-const SLACK_TOL: f64 = 1e-6;
+/// Safety slack above which a tick falls back [m]: see [`crate::ocp::SLACK_ACCEPT`].
+const SLACK_TOL: f64 = crate::ocp::SLACK_ACCEPT;
 
 /// How far [m] a fallback plan may cross a neighbour row before it brakes (rounding).
 const BRAKE_TOL: f64 = 1e-3;

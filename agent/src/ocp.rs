@@ -38,10 +38,18 @@ use crate::qp::{Cones, QpStatus, SparseQp};
 
 /// Linearisation buffer on safety rows [m].
 pub const LIN_BUFFER: f64 = 2e-3;
+/// Safety slack a solve may use and still count as solved [m]: half the buffer. The
+/// slack only eats into the buffer, so the QP's solution still meets every exact
+/// (unbuffered) linearised row, and the accepted plan's rollout is checked against the
+/// exact constraints as always. Without this, a start wedged between an obstacle row
+/// and a neighbour row that leave it a few µm short (the tube start has r_p of room,
+/// the buffer asks for 2 mm of it) fell back, braked, and met the same wedge at the
+/// next tick: seconds of standing still.
+pub const SLACK_ACCEPT: f64 = 0.5 * LIN_BUFFER;
 /// Violation of an exact safety constraint by the rollout that is tolerated at κ ≥ 1 [m]
-/// (κ = 0 of Stage 2 is a QP variable and exact). It is far below every margin that
-/// protects the true state: g' − g_min ≈ 19 mm for the robots, the tube radius and
-/// the buffer for obstacles.
+/// (κ = 0 of Stage 2 is a QP variable and exact). For the robots it is far below
+/// g' − g_min ≈ 19 mm; obstacles and the workspace are tightened by it on top of H
+/// (the true state is within H of x*[1|k], which may be this much inside).
 pub const ROLLOUT_TOL: f64 = 1e-3;
 /// How much nearer than the anchor already is a relaxed clearance lets the nominal
 /// start [m]: the linearisation buffer plus 1 mm, so that the anchor itself is feasible.
@@ -166,7 +174,8 @@ pub struct SqpOut {
     pub max_safe_slack_step: u32,
     /// Largest consistency / terminal slack.
     pub max_soft_slack: f64,
-    /// Largest violation of the exact safety constraints on the rollout [m].
+    /// Largest violation of the exact safety constraints on the rollout [m]; one of an
+    /// obstacle or the workspace counts [`ROLLOUT_TOL`] more (they get no tolerance).
     pub rollout_violation: f64,
     /// A QP failed (infeasible / numerical).
     pub failed: bool,
@@ -269,12 +278,12 @@ impl Ocp {
             (out.rollout_violation, out.max_safe_slack_step) = self.violation_and_step(data);
             if it + 1 >= min_iterations
                 && out.rollout_violation <= ROLLOUT_TOL
-                && out.max_safe_slack <= 1e-6
+                && out.max_safe_slack <= SLACK_ACCEPT
             {
                 break;
             }
         }
-        if out.rollout_violation > ROLLOUT_TOL && out.max_safe_slack <= 1e-6 {
+        if out.rollout_violation > ROLLOUT_TOL && out.max_safe_slack <= SLACK_ACCEPT {
             self.line_search(data, &mut out);
         }
         out
@@ -659,6 +668,12 @@ impl Ocp {
                 let [lo, hi] = Self::workspace_bounds(sp, d, c);
                 v = v.max(p[c] - hi).max(lo - p[c]);
             }
+            // Obstacles and the workspace get no tolerance: the true state is within H
+            // of the nominal, and H is all the tightening they have. A violation of
+            // theirs counts as ROLLOUT_TOL more, so any at all is beyond the tolerance.
+            if v > 0.0 {
+                v += ROLLOUT_TOL;
+            }
             for slot in 0..sp.max_neighbours {
                 if let Some(nb) = d
                     .neighbours
@@ -711,6 +726,34 @@ mod tests {
             discs: &[],
             fallback_us: &[],
         }
+    }
+
+    /// Half a millimetre inside an obstacle is beyond the rollout tolerance (the true
+    /// state would break d_safe); half a millimetre across a neighbour row is not (g'
+    /// covers it).
+    #[test]
+    fn obstacles_get_no_rollout_tolerance_neighbour_rows_do() {
+        let mut sp = spec(Kind::Stage2, 0.0);
+        sp.max_neighbours = 1;
+        let mut ocp = Ocp::new(sp);
+        let far = [0.9, 0.9, 0.0];
+        ocp.xs = vec![far, [0.2995, 0.0, 0.0], far];
+        let rows = [None; 3];
+        let mut d = data(far);
+        d.neighbours = &rows;
+        assert!(ocp.rollout_violation(&d) > ROLLOUT_TOL);
+        ocp.xs = vec![far, [0.5, -0.5, 0.0], far];
+        let rows = [
+            None,
+            Some(NbRow {
+                n: [1.0, 0.0],
+                rhs: 0.4995,
+            }),
+            None,
+        ];
+        d.neighbours = &rows;
+        let v = ocp.rollout_violation(&d);
+        assert!(v > 0.0 && v <= ROLLOUT_TOL, "{v}");
     }
 
     /// In Stage 2 the start may move r_p from the anchor, so an anchor up to r_p inside
