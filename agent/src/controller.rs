@@ -369,6 +369,9 @@ const ESCAPE_TICKS: u64 = 0;
 pub const TERMINAL_WEIGHT: f64 = 10.0;
 /// Distance from the goal [m] beyond which a stopped plan counts as stalled.
 const ARRIVAL_RADIUS: f64 = 0.01;
+/// A plan that stands still for its first `STALL_STEPS` steps away from the goal counts
+/// as stalled (see `stalled`).
+const STALL_STEPS: usize = 3;
 /// SQP iterations at the first tick (cold start).
 const COLD_ITERATIONS: u32 = 8;
 /// Safety slack above which a tick falls back [m]: see [`crate::ocp::SLACK_ACCEPT`].
@@ -586,8 +589,16 @@ impl Controller {
                 }
             }
             let head = model::wrap_angle(dy.atan2(dx) - x[2]);
-            let u = if d < 0.01 {
-                [0.0, 0.0]
+            let u = if d < 0.5 * c.goal_tolerance {
+                // Arrived: turn to the goal heading, the short way. Steering at the goal
+                // point from a few centimetres (it flips behind the robot as soon as it
+                // is passed) spun the seed round and round, and the SQP kept the spins
+                // (a robot pirouetting for seconds at its goal).
+                let e = model::wrap_angle(goal[2] - x[2]);
+                [
+                    c.v_bounds[0].max(0.0),
+                    (e / c.dt).clamp(c.omega_bounds[0] * 0.5, c.omega_bounds[1] * 0.5),
+                ]
             } else {
                 [
                     (0.8 * d).min(c.v_bounds[1]).max(c.v_bounds[0]) * head.cos().max(0.0),
@@ -608,15 +619,23 @@ impl Controller {
     }
 
     /// Whether a plan has stalled short of the goal: it ends farther than a fifth of the
-    /// goal tolerance-scale radius (1 cm) from the goal while hardly moving. One SQP
-    /// iteration linearised at a stopped unicycle cannot find the turn-then-drive
-    /// manoeuvre (at v = 0 the linearisation has no lateral direction), so such ticks
-    /// re-seed the linearisation with the go-to-goal rollout and take cold iterations.
+    /// goal tolerance-scale radius (1 cm) from the goal while hardly moving, or it
+    /// starts more than twice the goal tolerance away and stands still for its first
+    /// [`STALL_STEPS`] steps (procrastination: it plans to move later, and at the next
+    /// tick again later). One SQP iteration linearised at a stopped unicycle cannot find
+    /// the turn-then-drive manoeuvre (at v = 0 the linearisation has no lateral
+    /// direction), so such ticks re-seed the linearisation with the go-to-goal rollout
+    /// and take cold iterations; a robot that waits for a neighbour still waits.
     fn stalled(&self, p: &Plan) -> bool {
         let last = p.states.last().copied().unwrap_or(self.goal);
         let d = (last[0] - self.goal[0]).hypot(last[1] - self.goal[1]);
+        let slow = 0.1 * self.cfg.v_bounds[1];
         let vmax = p.inputs.iter().map(|u| u[0].abs()).fold(0.0, f64::max);
-        d > ARRIVAL_RADIUS && vmax < 0.1 * self.cfg.v_bounds[1]
+        let first = p.states.first().copied().unwrap_or(self.goal);
+        let d0 = (first[0] - self.goal[0]).hypot(first[1] - self.goal[1]);
+        let waits = p.inputs.len() >= STALL_STEPS
+            && p.inputs[..STALL_STEPS].iter().all(|u| u[0].abs() < slow);
+        (d > ARRIVAL_RADIUS && vmax < slow) || (waits && d0 > 2.0 * self.cfg.goal_tolerance)
     }
 
     /// Stage 1 (eq. 6) for tick `k` from measured state `x` (used only when there is no

@@ -350,10 +350,15 @@ impl Ocp {
         for k in 0..=n {
             let w = if k < n { sp.q } else { sp.q_terminal };
             let x = Self::xc(k);
+            // One representative of the goal heading for the whole horizon, the one
+            // nearest the start, so that every step aims at the same heading: per step
+            // (nearest each step's iterate) an iterate that had turned past the
+            // antipode was pulled a turn further. Lock-step paper-sim seeds 21-80:
+            // mean travel 5.65 -> 5.42 s with this alone.
             let g = [
                 d.goal[0],
                 d.goal[1],
-                nearest_angle(d.goal[2], self.xs[k][2]),
+                nearest_angle(d.goal[2], self.xs[0][2]),
             ];
             for c in 0..3 {
                 a.p[x + c] = 2.0 * w[c];
