@@ -278,6 +278,9 @@ pub enum FallbackReason {
     RolloutViolation,
     /// The measured state was not finite; the shifted previous plan is followed open loop.
     InvalidState,
+    /// A networked agent's tick that fell back, as a recorder sees it: the status message
+    /// carries no reason (the agent's log names it).
+    Unreported,
 }
 
 /// Outcome of a tick.

@@ -487,7 +487,7 @@ async fn record_loop(
                 stage1_ms: st.map_or(f64::NAN, |st| f64::from(st.stage1_ms)),
                 stage2_ms: st.map_or(f64::NAN, |st| f64::from(st.stage2_ms)),
                 status: match st {
-                    Some(st) if st.fallback => TickStatus::Fallback(FallbackReason::Stage2Failed),
+                    Some(st) if st.fallback => TickStatus::Fallback(FallbackReason::Unreported),
                     _ => TickStatus::Solved,
                 },
                 coupled: st.map_or(0, |st| usize::from(st.neighbours)),

@@ -78,14 +78,17 @@ const COMMAND_HOP_US: u64 = 2_000;
 /// robot whose agent died keeps its last command this long, then stops.
 pub const GATEWAY_TIMEOUT_S: f64 = 0.5;
 
-/// Default [`NodeOptions::realtime_margin`]: 25 mm. A real robot (and the loopback
+/// Default [`NodeOptions::realtime_margin`]: 15 mm. A real robot (and the loopback
 /// simulator) is not the sampled model the tube is computed for: the wheels follow a
-/// command with a lag (30 ms time constant in the loopback: ≈ 15 mm at 0.5 m/s), the
-/// command lands a solve time and a network hop after the tick (≈ 5–10 mm), and pose
-/// extrapolation over the measurement's age is only as good as the clocks. The margin
-/// covers these, measured on `fleet run` where 13 mm of tube alone let a robot within
-/// 14 mm of its obstacle margin.
-pub const DEFAULT_REALTIME_MARGIN: f64 = 0.025;
+/// command with a lag (a 10 ms time constant in the loopback: ≈ 5 mm behind at
+/// 0.5 m/s), the command lands a solve time and a network hop after the tick (carried
+/// forward by the pose extrapolation, up to its error), and the clocks of pose and tick
+/// differ by their sync. Measured on `fleet run` of paper-sim (8 runs): the true states
+/// kept ≥ 16 mm more than d_safe from every obstacle and ≥ 82 mm more than g_min from
+/// each other, and the mean travel time was 5.3–6.15 s; with 25 mm it was 6.6–9.05 s
+/// (the margin costs room at every narrow passage) and with 8 mm 6.45–7.9 s (more
+/// fallbacks: the margin also bounds how far a constraint is relaxed).
+pub const DEFAULT_REALTIME_MARGIN: f64 = 0.015;
 
 /// The scenario the networked controller solves: every clearance of `s` grown by
 /// `margin` for this robot — d_safe + m, the workspace shrunk by m, and g_min + 2m

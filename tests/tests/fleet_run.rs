@@ -88,17 +88,19 @@ fn reached(summary: &Value, id: u64) -> bool {
 fn the_paper_scenario_arrives_over_zenoh_with_every_check_on_true_states() {
     let _g = one_fleet_at_a_time();
     let out = scratch("paper-run");
-    // The paper scenario, with 30 s instead of 10: in real time (actuator lag, latency,
-    // the real-time margin) the fleet is slower than lock-step — a robot can wait
-    // seconds at a narrow passage (issue 4 note) — and a late arrival is not what this
-    // test is about. The run ends when every robot has arrived; the lock-step safety
-    // tests hold the 10 s.
-    let scenario = scenario_variant("paper-sim.toml", &out, &[("duration", "30.0")]);
+    // The paper scenario as it is: every robot within its goal tolerance by the
+    // scenario's 10 s (the run ends when all have arrived), on the true states.
+    let scenario = scenario_variant("paper-sim.toml", &out, &[]);
     let child = start_fleet(&scenario, &out, None);
     let pids = pids(&out);
     let status = wait(child, Duration::from_secs(90));
     assert!(status.success(), "fleet run failed: {status:?}");
     let summary = read_json(&out.join("summary.json"));
+    let times: Vec<&Value> = summary["robots"]
+        .as_array()
+        .map(|r| r.iter().map(|r| &r["travel_time"]).collect())
+        .unwrap_or_default();
+    eprintln!("paper scenario over zenoh: travel times {times:?}");
     assert_safe(&summary);
     assert_eq!(
         summary["fleet"]["all_reached"],
