@@ -75,8 +75,8 @@
 //!   safety constraint, blends of the step with the linearisation point and with the
 //!   fallback plan are tried and checked exactly (`Ocp::sqp`); this removed most
 //!   fallbacks.
-//! - **Fallback**: a QP failure, a safety slack above half the linearisation buffer
-//!   (`ocp::SLACK_ACCEPT`) or a rollout that still violates
+//! - **Fallback**: a QP failure, a safety slack (`ocp::SLACK_ACCEPT`) or a rollout that
+//!   still violates
 //!   an exact safety constraint after the second iteration discards the fresh plan: the
 //!   tick publishes the shifted previous plan (its inputs shifted, u = 0 once exhausted —
 //!   braking in place, which the terminal hold of `Plan::state_at` already announces),

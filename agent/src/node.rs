@@ -83,10 +83,10 @@ pub const GATEWAY_TIMEOUT_S: f64 = 0.5;
 /// command with a lag (a 10 ms time constant in the loopback: ≈ 5 mm behind at
 /// 0.5 m/s), the command lands a solve time and a network hop after the tick (carried
 /// forward by the pose extrapolation, up to its error), and the clocks of pose and tick
-/// differ by their sync. Measured on `fleet run` of paper-sim (8 runs): the true states
-/// kept ≥ 16 mm more than d_safe from every obstacle and ≥ 82 mm more than g_min from
-/// each other, and the mean travel time was 5.3–6.15 s; with 25 mm it was 6.6–9.05 s
-/// (the margin costs room at every narrow passage) and with 8 mm 6.45–7.9 s (more
+/// differ by their sync. Measured on `fleet run` of paper-sim (4 runs): the true states
+/// kept ≥ 14 mm more than d_safe from every obstacle and ≥ 75 mm more than g_min from
+/// each other, and the mean travel time was 5.25–5.95 s. With 25 mm it was 6.6–9.05 s
+/// (the margin costs room at every narrow passage), with 8 mm 6.45–7.9 s (more
 /// fallbacks: the margin also bounds how far a constraint is relaxed).
 pub const DEFAULT_REALTIME_MARGIN: f64 = 0.015;
 

@@ -38,14 +38,13 @@ use crate::qp::{Cones, QpStatus, SparseQp};
 
 /// Linearisation buffer on safety rows [m].
 pub const LIN_BUFFER: f64 = 2e-3;
-/// Safety slack a solve may use and still count as solved [m]: half the buffer. The
-/// slack only eats into the buffer, so the QP's solution still meets every exact
-/// (unbuffered) linearised row, and the accepted plan's rollout is checked against the
-/// exact constraints as always. Without this, a start wedged between an obstacle row
-/// and a neighbour row that leave it a few µm short (the tube start has r_p of room,
-/// the buffer asks for 2 mm of it) fell back, braked, and met the same wedge at the
-/// next tick: seconds of standing still.
-pub const SLACK_ACCEPT: f64 = 0.5 * LIN_BUFFER;
+/// Safety slack a solve may use and still count as solved [m]: none beyond solver
+/// rounding. Half the buffer was tried (a start wedged a few µm short of an obstacle
+/// row and a neighbour row then drove on instead of braking), but rows that keep a
+/// tight pair from getting nearer are relative to the previous plans, so an accepted
+/// millimetre a tick added up: over 20 % packet loss pairs came to 0.15–0.23 m
+/// (g_min 0.25) in 2 of 3 netns runs.
+pub const SLACK_ACCEPT: f64 = 1e-6;
 /// Violation of an exact safety constraint by the rollout that is tolerated at κ ≥ 1 [m]
 /// (κ = 0 of Stage 2 is a QP variable and exact). For the robots it is far below
 /// g' − g_min ≈ 19 mm; obstacles and the workspace are tightened by it on top of H
