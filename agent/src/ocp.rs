@@ -609,8 +609,8 @@ impl Ocp {
     /// tracking errors could otherwise ratchet it in, a few millimetres a tick. Beyond
     /// that the solve needs slack and the tick falls back.
     fn obstacle_radius(sp: &OcpSpec, d: &OcpData<'_>, c: [f64; 2], r: f64) -> f64 {
-        let now = (d.anchor[0] - c[0]).hypot(d.anchor[1] - c[1]) + Self::start_freedom(sp)
-            - RELAX_GAP;
+        let now =
+            (d.anchor[0] - c[0]).hypot(d.anchor[1] - c[1]) + Self::start_freedom(sp) - RELAX_GAP;
         if now.is_finite() {
             r.min(now).max(r - sp.relaxable.max(0.0))
         } else {
@@ -626,10 +626,7 @@ impl Ocp {
         let (a, m) = (d.anchor[c], sp.relaxable.max(0.0));
         let gap = RELAX_GAP - Self::start_freedom(sp);
         if a.is_finite() {
-            [
-                lo.min(a - gap).max(lo - m),
-                hi.max(a + gap).min(hi + m),
-            ]
+            [lo.min(a - gap).max(lo - m), hi.max(a + gap).min(hi + m)]
         } else {
             [lo, hi]
         }
