@@ -826,7 +826,10 @@ impl Controller {
         } else {
             (1, 3)
         };
-        let out = ocp.sqp(&data, min_it, max_it);
+        let mut out = ocp.sqp(&data, min_it, max_it);
+        if cold && !out.failed && out.max_safe_slack <= SLACK_TOL {
+            Self::turn_first(ocp, &self.cfg, self.goal, &data, &mut out);
+        }
         let report = StageReport::from_sqp(&out);
         let reason = if out.failed {
             Some(FallbackReason::Stage2Failed)
@@ -1135,6 +1138,46 @@ impl Controller {
                 NeighbourRole::Cooperative => None,
             })
             .collect()
+    }
+
+    /// A re-seeded (stalled) plan whose goal lies behind the robot and that does not
+    /// drive now is replaced by turning in place towards the goal for one step, then
+    /// standing. The cost makes such a robot put the turn off (turning away from the
+    /// goal heading costs heading error at once, the position it gains is little), so
+    /// a robot that had overshot its goal facing away turned 0.06 rad a tick and never
+    /// came back. Turning in place moves no position: taken when the rollout keeps
+    /// every exact safety constraint, as any plan.
+    fn turn_first(
+        ocp: &mut Ocp,
+        c: &ControllerConfig,
+        goal: State,
+        data: &OcpData<'_>,
+        out: &mut SqpOut,
+    ) {
+        let x0 = ocp.xs[0];
+        let (dx, dy) = (goal[0] - x0[0], goal[1] - x0[1]);
+        let head = model::wrap_angle(dy.atan2(dx) - x0[2]);
+        let first = ocp.us.first().copied().unwrap_or([0.0, 0.0]);
+        let slow = 0.1 * c.v_bounds[1];
+        if dx.hypot(dy) <= c.goal_tolerance
+            || head.abs() <= std::f64::consts::FRAC_PI_2
+            || first[0].abs() >= slow
+        {
+            return;
+        }
+        let [w_lo, w_hi] = ocp.spec.u_bounds[1];
+        let w = (head / c.dt).clamp(w_lo, w_hi);
+        let (xs, us) = (ocp.xs.clone(), ocp.us.clone());
+        ocp.us.iter_mut().for_each(|u| *u = [0.0, 0.0]);
+        ocp.us[0] = [0.0, w];
+        ocp.rollout(x0);
+        let v = ocp.rollout_violation(data);
+        if v <= crate::ocp::ROLLOUT_TOL {
+            out.rollout_violation = v;
+        } else {
+            ocp.us = us;
+            ocp.xs = xs;
+        }
     }
 
     fn obstacle_clearance(&self, x: &State, pj: State, extra_margin: f64) -> f64 {
