@@ -209,6 +209,7 @@ pub fn run(s: &Scenario, opts: BenchOptions) -> Result<BenchReport, BenchError> 
         &sc,
         SimOptions {
             warm_start_every: 0,
+            ..SimOptions::default()
         },
     )?;
     Ok(BenchReport {

@@ -54,13 +54,19 @@
 //!   rows of the next tick, which keeps them feasible. When the previous plans are
 //!   nearer than that (a fallback braked one of them, or real time put them there), the
 //!   right-hand side is floored at 0: neither robot moves towards the other from its
-//!   previous plan, so the pair does not get nearer and the rows stay feasible. Obstacle-role neighbours (late or
-//!   silent): nᵀ(p_i − p̄_j) ≤ −(g' + r_p + extra), relaxed to the distance the robot
-//!   already has when it is nearer (`obstacle_clearance`: a neighbour becomes an
-//!   obstacle suddenly, nearer than that). A plan that arrives late must be given
-//!   the `Obstacle` role by the caller with the distance it may have moved since as
-//!   `extra_margin`; a neighbour with non-finite data is not coupled (and is counted in
-//!   `TickOutput::coupled` only when used).
+//!   previous plan, so the pair does not get nearer and the rows stay feasible.
+//!   Obstacle-role neighbours (silent or gone, held where they stop): nᵀ(p_i − p̄_j) ≤
+//!   −(g' + r_p + extra), relaxed to the distance the robot already has when it is
+//!   nearer (`obstacle_clearance`: a neighbour becomes an obstacle suddenly, nearer
+//!   than that). A neighbour whose previous plan did not arrive must be given the
+//!   `Late` role by the caller; while one is coupled the tick holds its course (the
+//!   shifted previous plan, `FallbackReason::NeighbourLate`): the late robot solves
+//!   against this robot's previous plan or holds its own course, and either way the
+//!   pair keeps the separation of the two previous plans. (Keeping clear of its older
+//!   plan as an obstacle instead let pairs come to 0.1 m over 20 % packet loss: both
+//!   robots could move into the gap each thought the other had left.) A neighbour with
+//!   non-finite data is not coupled (and is counted in `TickOutput::coupled` only when
+//!   used).
 //! - **Deadlocks**: symmetric encounters (antipodal swaps, the four-way crossing at the
 //!   central obstacle of paper-sim) stall BVC-like schemes. The symmetry breaker is
 //!   inside the safety argument: each cooperative pair's separating plane is rotated
@@ -245,10 +251,23 @@ pub enum NeighbourRole {
     /// half of the gap between the two previously exchanged plans; DESIGN.md, "Safety
     /// when everyone solves at once").
     Cooperative,
-    /// A neighbour that cannot be trusted to do its half (late, silent, gone): this
-    /// robot keeps the whole `g_min` plus `extra_margin` [m] from the given plan.
+    /// A neighbour that will not move from the given plan's points but cannot be trusted
+    /// to do its half (silent or gone, held where its gateway stops it): this robot
+    /// keeps the whole `g_min` plus `extra_margin` [m] from the given plan.
     Obstacle {
-        /// Additional clearance [m], e.g. how far a late robot may have moved.
+        /// Additional clearance [m], e.g. how far the robot may have driven since.
+        extra_margin: f64,
+    },
+    /// A live neighbour whose plan from the previous tick did not arrive (the given plan
+    /// is older). It may be solving right now from this robot's previous plan (it got
+    /// that one) and keep to its half of the gap to it, or be holding its own course
+    /// (it did not): so while it is coupled this robot holds its course too, and the
+    /// tick follows the shifted previous plan (`FallbackReason::NeighbourLate`).
+    /// `extra_margin` [m] is how far it may have moved since the given plan (used to
+    /// decide whether it is in coupling range; infinite when no plan of it has
+    /// arrived yet and the given one is a placeholder: it may be anywhere).
+    Late {
+        /// How far [m] the neighbour may be from the given plan.
         extra_margin: f64,
     },
 }
@@ -278,6 +297,11 @@ pub enum FallbackReason {
     RolloutViolation,
     /// The measured state was not finite; the shifted previous plan is followed open loop.
     InvalidState,
+    /// A coupled neighbour's plan of the previous tick did not arrive
+    /// ([`NeighbourRole::Late`]): the robot holds its course (the shifted previous plan),
+    /// which keeps the pair apart whichever plan of this robot the neighbour solves
+    /// against.
+    NeighbourLate,
     /// A networked agent's tick that fell back, as a recorder sees it: the status message
     /// carries no reason (the agent's log names it).
     Unreported,
@@ -344,6 +368,26 @@ pub struct TickOutput {
     pub coupled: Vec<u32>,
 }
 
+impl TickOutput {
+    /// A networked agent's first tick (at start and after a restart): it announces that
+    /// it stands where it is and commands zero. A robot that plans before its
+    /// neighbours hold a plan of it could pick a plan that crosses theirs (nobody is
+    /// coupled to anybody), and a fallback to crossing plans is not safe; from the next
+    /// tick on every pair shares a pair of plans.
+    pub fn announce(k: u64, x: &State, horizon: usize) -> Self {
+        Self {
+            u: [0.0, 0.0],
+            u_nominal: [0.0, 0.0],
+            plan: Plan::stationary(k, *x, horizon),
+            warm_start: None,
+            status: TickStatus::Solved,
+            stage1: StageReport::default(),
+            stage2: StageReport::default(),
+            coupled: Vec::new(),
+        }
+    }
+}
+
 /// Errors building a controller (bad configuration).
 #[derive(Debug, thiserror::Error)]
 pub enum ControllerError {
@@ -401,6 +445,8 @@ pub struct Controller {
     gamma: Option<f64>,
     gamma_k: u64,
     coupled: BTreeMap<u32, bool>,
+    /// Coupled neighbours of this tick whose previous plan is missing (late).
+    late: Vec<u32>,
     nb_rows: Vec<Option<NbRow>>,
     rh_terms: Vec<[f64; 2]>,
     last_distance: Option<f64>,
@@ -517,6 +563,7 @@ impl Controller {
             gamma: None,
             gamma_k: 0,
             coupled: BTreeMap::new(),
+            late: Vec::new(),
             nb_rows: vec![None; (c.horizon + 1) * c.max_neighbours],
             rh_terms: vec![[0.0; 2]; c.horizon + 1],
             last_distance: None,
@@ -753,7 +800,22 @@ impl Controller {
                 self.gamma_k = k;
             }
         }
-        let coupled = self.neighbour_rows(k, x, neighbours);
+        let mut coupled = self.neighbour_rows(k, x, neighbours);
+        if !self.late.is_empty() {
+            // Hold the course: the pair stays apart whichever plan of ours the late
+            // neighbour solves against (it got our previous plan and keeps its half of
+            // the gap to it, or it did not and holds its own course). Solving afresh
+            // against its older plan could take the half it is entitled to.
+            coupled.extend_from_slice(&self.late);
+            return self.fallback(
+                k,
+                x,
+                FallbackReason::NeighbourLate,
+                StageReport::default(),
+                warm_start,
+                coupled,
+            );
+        }
         let robots: Vec<[f64; 2]> = neighbours
             .iter()
             .filter(|nb| coupled.contains(&nb.id))
@@ -993,6 +1055,7 @@ impl Controller {
         let m = c.max_neighbours;
         self.nb_rows.iter_mut().for_each(|r| *r = None);
         self.rh_terms.iter_mut().for_each(|r| *r = [0.0; 2]);
+        self.late.clear();
         let own = match self.prev.as_ref() {
             Some(p) if p.is_finite() => p.clone(),
             _ => Plan::stationary(k, *x, n),
@@ -1011,6 +1074,10 @@ impl Controller {
                 })
                 .fold(f64::INFINITY, f64::min);
             let was = self.coupled.get(&nb.id).copied().unwrap_or(false);
+            let unsure = match nb.role {
+                NeighbourRole::Late { extra_margin } => extra_margin.max(0.0),
+                _ => 0.0,
+            };
             // Coupling range: every robot that can be reached within the horizon. Two
             // robots that plan decoupled may each move their plan anywhere within
             // v_max·κ·dt of the old one at step κ, so a pair decoupled at r_comm < reach
@@ -1021,9 +1088,13 @@ impl Controller {
             let reach = c
                 .r_comm
                 .max(2.0 * c.v_bounds[1].abs() * c.dt * n as f64 + self.g_prime);
-            let within = d <= reach || (was && d <= reach + NEIGHBOUR_HYSTERESIS);
+            let d_any = d - unsure;
+            let within = d_any <= reach || (was && d_any <= reach + NEIGHBOUR_HYSTERESIS);
             self.coupled.insert(nb.id, within);
-            if within {
+            if within && matches!(nb.role, NeighbourRole::Late { .. }) {
+                // No rows: this tick holds its course (see `NeighbourRole::Late`).
+                self.late.push(nb.id);
+            } else if within {
                 cands.push((d, nb.id, idx));
             }
         }
@@ -1077,7 +1148,8 @@ impl Controller {
                         let half_gap = 0.5 * dist * cp - half_g - r_p;
                         (m, base + half_gap.max(crate::ocp::LIN_BUFFER))
                     }
-                    NeighbourRole::Obstacle { extra_margin } => (
+                    NeighbourRole::Obstacle { extra_margin }
+                    | NeighbourRole::Late { extra_margin } => (
                         dv,
                         dv[0] * pj[0] + dv[1] * pj[1]
                             - self.obstacle_clearance(x, nb.plan.state_at(k), extra_margin),
@@ -1135,7 +1207,7 @@ impl Controller {
                         ([p0[0], p0[1]], r)
                     })
                 }
-                NeighbourRole::Cooperative => None,
+                NeighbourRole::Cooperative | NeighbourRole::Late { .. } => None,
             })
             .collect()
     }

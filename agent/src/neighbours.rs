@@ -9,10 +9,16 @@
 //!   when both solve at once (DESIGN.md, "Safety when everyone solves at once").
 //!   A plan from tick `k` (the neighbour ticked a little earlier) is kept beside it: the
 //!   last three plans are held and the one from `k − 1` is chosen.
-//! - **Late**: its newest plan is from `k − 1 − m`, m ≥ 1 → its plan is still followed,
-//!   but as [`NeighbourRole::Obstacle`]: this robot keeps the whole g_min plus
+//! - **Late**: its newest plan is from `k − 1 − m`, m ≥ 1 → [`NeighbourRole::Late`] with
 //!   `m·v_max·dt + v_max·dt` (how far the neighbour may have strayed from that plan
-//!   since), and the tick counts one late plan.
+//!   since), and the tick counts one late plan. While such a neighbour is coupled the
+//!   controller holds its course (the shifted previous plan): the neighbour is alive
+//!   and solving, either against this robot's previous plan (which it got), keeping to
+//!   its half of the gap, or holding its own course (it did not get it either). Keeping
+//!   clear of its older plan instead, as an obstacle, is not enough: it is not
+//!   following that plan, and both robots could move into the same gap. A robot whose
+//!   token is there but none of whose plans has arrived yet (its first tick's
+//!   announcement was lost) is `Late` with an infinite margin: it may be anywhere.
 //! - **Stale**: no plan for more than `stale_after` ticks, or its token is **gone** →
 //!   an obstacle held where it stands when its gateway's command timeout stops it: the
 //!   last command it can have received is the first input of its last plan, which its
@@ -55,6 +61,21 @@ pub struct NeighbourRules {
     pub stop_after: f64,
     /// Ticks a gone neighbour stays an obstacle.
     pub gone_hold: u64,
+}
+
+impl NeighbourRules {
+    /// The rules an agent uses for scenario `s`, whose gateways stop a robot
+    /// `stop_after` seconds after its last command.
+    pub fn for_scenario(s: &crate::scenario::Scenario, stop_after: f64) -> Self {
+        Self {
+            horizon: s.horizon,
+            dt: s.dt,
+            v_max: s.v_bounds[1].max(-s.v_bounds[0]),
+            stale_after: 5,
+            stop_after,
+            gone_hold: (60.0 / s.dt).ceil() as u64,
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -219,6 +240,18 @@ impl NeighbourTable {
         });
         for (&id, e) in &self.entries {
             let Some(newest) = e.plans.iter().rev().find(|p| p.k < k).or(e.plans.first()) else {
+                if e.alive {
+                    // Alive but no plan yet (its announcement was lost): it may be
+                    // anywhere, and it may hold a plan of ours.
+                    late += 1;
+                    out.push(TickNeighbour {
+                        id,
+                        plan: Plan::stationary(k, [0.0; 3], r.horizon),
+                        role: NeighbourRole::Late {
+                            extra_margin: f64::INFINITY,
+                        },
+                    });
+                }
                 continue;
             };
             let punctual = e.plans.iter().find(|p| p.k + 1 == k);
@@ -262,7 +295,7 @@ impl NeighbourTable {
                 out.push(TickNeighbour {
                     id,
                     plan: newest.clone(),
-                    role: NeighbourRole::Obstacle {
+                    role: NeighbourRole::Late {
                         extra_margin: (m + 1.0) * step,
                     },
                 });
@@ -348,17 +381,34 @@ mod tests {
     }
 
     #[test]
-    fn late_plans_become_inflated_obstacles_and_are_counted() {
+    fn late_plans_are_late_with_how_far_the_robot_may_have_strayed_and_are_counted() {
         let mut t = table();
         t.on_presence(2, true, 0);
         t.on_plan(2, &payload("f", 2, 7, 0.0)).expect("ok");
         let n = t.for_tick(10);
         match n[0].role {
-            NeighbourRole::Obstacle { extra_margin } => {
+            NeighbourRole::Late { extra_margin } => {
                 assert!((extra_margin - 3.0 * 0.1).abs() < 1e-12)
             }
             r => panic!("{r:?}"),
         }
+        assert_eq!(t.counters().late_plans, 1);
+    }
+
+    #[test]
+    fn a_live_robot_none_of_whose_plans_arrived_may_be_anywhere() {
+        let mut t = table();
+        t.on_presence(2, true, 0);
+        t.on_presence(3, false, 0);
+        let n = t.for_tick(1);
+        assert_eq!(n.len(), 1, "{n:?}");
+        assert_eq!(n[0].id, 2);
+        assert_eq!(
+            n[0].role,
+            NeighbourRole::Late {
+                extra_margin: f64::INFINITY
+            }
+        );
         assert_eq!(t.counters().late_plans, 1);
     }
 

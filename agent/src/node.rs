@@ -24,9 +24,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use tubefleet_proto::{self as proto, keys, Cmd, Goal, Odom, PlanMsg, Pose2, Status, Truth};
 
-use crate::controller::{
-    Controller, ControllerConfig, Neighbour, Plan, StageReport, TickOutput, TickStatus,
-};
+use crate::controller::{Controller, ControllerConfig, Neighbour, TickOutput, TickStatus};
 use crate::model::{wrap_angle, State};
 use crate::neighbours::{NeighbourRules, NeighbourTable, TickNeighbour};
 use crate::scenario::Scenario;
@@ -174,14 +172,7 @@ pub async fn run(
     cfg.relaxable = Some(opts.realtime_margin.max(0.0));
     let mut ctl = Controller::new(&cfg, &spec)?;
     let dt = scenario.dt;
-    let rules = NeighbourRules {
-        horizon: scenario.horizon,
-        dt,
-        v_max: scenario.v_bounds[1].max(-scenario.v_bounds[0]),
-        stale_after: 5,
-        stop_after: GATEWAY_TIMEOUT_S + 0.1,
-        gone_hold: (60.0 / dt).ceil() as u64,
-    };
+    let rules = NeighbourRules::for_scenario(&scenario, GATEWAY_TIMEOUT_S + 0.1);
     let mut table = NeighbourTable::new(tag, spec.id, rules);
 
     let session = zenoh::open(zcfg).await.map_err(zerr)?;
@@ -397,23 +388,8 @@ pub async fn run(
         let held = table.for_tick(k);
         let neighbours: Vec<Neighbour<'_>> = held.iter().map(TickNeighbour::neighbour).collect();
         let (out, stage1_ms, stage2_ms) = if k == first_k {
-            // Announce before moving: a robot that plans before its neighbours hold a plan
-            // of it could pick a plan that crosses theirs (nobody coupled to anybody),
-            // and a fallback to crossing plans is not safe. So the first tick (at start
-            // and after a restart) publishes a stationary plan here and commands zero;
-            // from the next tick on every pair shares a pair of plans.
-            let plan = Plan::stationary(k, x_est, scenario.horizon);
-            let out = TickOutput {
-                u: [0.0, 0.0],
-                u_nominal: [0.0, 0.0],
-                plan,
-                warm_start: None,
-                status: TickStatus::Solved,
-                stage1: StageReport::default(),
-                stage2: StageReport::default(),
-                coupled: Vec::new(),
-            };
-            (out, 0.0, 0.0)
+            // Announce before moving (see `TickOutput::announce`).
+            (TickOutput::announce(k, &x_est, scenario.horizon), 0.0, 0.0)
         } else {
             let t0 = Instant::now();
             ctl.stage1(k, &x_est, &neighbours);

@@ -14,7 +14,11 @@ fn scenario(name: &str) -> Scenario {
 }
 
 fn simulate(s: &Scenario) -> (SimResult, Metrics) {
-    let r = run(s, SimOptions::default()).unwrap_or_else(|e| panic!("{}: {e}", s.name));
+    simulate_with(s, SimOptions::default())
+}
+
+fn simulate_with(s: &Scenario, opts: SimOptions) -> (SimResult, Metrics) {
+    let r = run(s, opts).unwrap_or_else(|e| panic!("{}: {e}", s.name));
     let m = evaluate(s, &r.records, &r.final_states);
     (r, m)
 }
@@ -244,11 +248,12 @@ fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Ve
 /// Seeds 1–20 of paper-sim for `duration` seconds (None: the scenario file's 10 s),
 /// one line per seed.
 fn seed_family(duration: Option<f64>) -> Vec<(bool, String)> {
-    seed_range(1, duration)
+    seed_range(1, duration, 0.0)
 }
 
-/// Seeds `first..first + 20` of paper-sim, as [`seed_family`].
-fn seed_range(first: u64, duration: Option<f64>) -> Vec<(bool, String)> {
+/// Seeds `first..first + 20` of paper-sim, as [`seed_family`], with `loss` of the plans
+/// lost on the way (see `SimOptions::plan_loss`).
+fn seed_range(first: u64, duration: Option<f64>, loss: f64) -> Vec<(bool, String)> {
     let seeds: Vec<u64> = (first..first + 20).collect();
     parallel_map(&seeds, |&seed| {
         let mut s = scenario("paper-sim");
@@ -256,7 +261,11 @@ fn seed_range(first: u64, duration: Option<f64>) -> Vec<(bool, String)> {
         if let Some(d) = duration {
             s.duration = d;
         }
-        let (_, m) = simulate(&s);
+        let opts = SimOptions {
+            plan_loss: loss,
+            ..SimOptions::default()
+        };
+        let (_, m) = simulate_with(&s, opts);
         (
             m.violations(&s).is_empty() && m.all_reached(),
             describe(&s, &m),
@@ -264,7 +273,8 @@ fn seed_range(first: u64, duration: Option<f64>) -> Vec<(bool, String)> {
     })
 }
 
-/// Prints the seed table (`DURATION` [s] and `FIRST_SEED` override the 10 s and seed 1).
+/// Prints the seed table (`DURATION` [s] and `FIRST_SEED` override the 10 s and seed 1,
+/// `PLAN_LOSS` sets a probability of losing each plan).
 /// `cargo test -p tubefleet-agent --test safety -- --ignored --nocapture --exact seed_table`
 #[test]
 #[ignore]
@@ -274,7 +284,11 @@ fn seed_table() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(1);
-    let rows = seed_range(first, duration);
+    let loss = std::env::var("PLAN_LOSS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
+    let rows = seed_range(first, duration, loss);
     let ok = rows.iter().filter(|r| r.0).count();
     for (_, line) in &rows {
         println!("{line}");
@@ -283,12 +297,22 @@ fn seed_table() {
 }
 
 fn assert_seed_family(duration: Option<f64>) {
-    let failures: Vec<String> = seed_family(duration)
-        .into_iter()
-        .filter(|r| !r.0)
-        .map(|r| r.1)
-        .collect();
+    assert_all_pass(seed_family(duration));
+}
+
+fn assert_all_pass(rows: Vec<(bool, String)>) {
+    let failures: Vec<String> = rows.into_iter().filter(|r| !r.0).map(|r| r.1).collect();
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// Seeds 1–20 with a fifth of the plans lost on the way (each plan to each neighbour,
+/// independently; `SimOptions::plan_loss`), the agents' neighbour rules in lock step:
+/// every run is safe and every robot arrives within 30 s. Treating a late neighbour
+/// as an obstacle around its older plan (the rule before) brought pairs to 0.09 and
+/// 0.23 m here (seeds 20 and 11).
+#[test]
+fn paper_sim_seeds_1_to_20_are_safe_and_arrive_when_a_fifth_of_the_plans_are_lost() {
+    assert_all_pass(seed_range(1, Some(30.0), 0.2));
 }
 
 /// Seeds 1–20 within the scenario's own 10 s: every run is safe and every robot arrives.
@@ -439,6 +463,67 @@ fn non_finite_state_or_neighbour_plan_falls_back_without_panic() {
         .states
         .iter()
         .all(|x| x.iter().all(|v| v.is_finite())));
+}
+
+/// A robot whose coupled neighbour's previous plan did not arrive holds its course: the
+/// tick's plan is its previous plan shifted by one tick (the pair then keeps the
+/// separation of the two previous plans whichever of them the neighbour solves
+/// against), it says why, and it solves afresh once the neighbour is punctual again.
+#[test]
+fn a_late_neighbour_makes_the_robot_hold_its_course() {
+    use tubefleet_agent::controller::*;
+    let s = scenario("paper-sim");
+    let cfg = ControllerConfig::from_scenario(&s);
+    let (me, other) = (&s.robots[0], &s.robots[1]);
+    let mut c = Controller::new(&cfg, me).unwrap_or_else(|e| panic!("{e}"));
+    let theirs = Plan::stationary(0, other.start, s.horizon);
+    fn punctual(id: u32, plan: &Plan) -> [Neighbour<'_>; 1] {
+        [Neighbour {
+            id,
+            plan,
+            role: NeighbourRole::Cooperative,
+        }]
+    }
+    // The first ticks may fall back (a cold start); take the first solved one.
+    let mut x = me.start;
+    let mut first = c.step(1, &x, &punctual(other.id, &theirs));
+    let mut k = 1;
+    while first.status != TickStatus::Solved && k < 6 {
+        k += 1;
+        x = first.plan.states[1];
+        first = c.step(k, &x, &punctual(other.id, &theirs));
+    }
+    assert_eq!(first.status, TickStatus::Solved);
+    let moved = first.plan.states[1];
+    assert!(
+        (moved[0] - me.start[0]).hypot(moved[1] - me.start[1]) > 0.01,
+        "the first plan should drive: {moved:?}"
+    );
+    let x = first.plan.states[1];
+    let k = k + 1;
+    let late = [Neighbour {
+        id: other.id,
+        plan: &theirs,
+        role: NeighbourRole::Late { extra_margin: 0.1 },
+    }];
+    let held = c.step(k, &x, &late);
+    assert_eq!(
+        held.status,
+        TickStatus::Fallback(FallbackReason::NeighbourLate)
+    );
+    assert!(held.coupled.contains(&other.id));
+    assert_eq!(held.plan.k, k);
+    for kk in k..k + s.horizon as u64 {
+        let (a, b) = (held.plan.state_at(kk), first.plan.state_at(kk));
+        assert!(
+            (a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12,
+            "step {kk}: {a:?} is not the previous plan's {b:?}"
+        );
+    }
+    assert!(held.u[0] > 0.0, "holding the course is not braking");
+    let theirs2 = Plan::stationary(k, other.start, s.horizon);
+    let again = c.step(k + 1, &held.plan.states[1], &punctual(other.id, &theirs2));
+    assert_eq!(again.status, TickStatus::Solved);
 }
 
 /// On-CPU time of this thread [ms] (Linux schedstat; NaN elsewhere): solve times that

@@ -58,6 +58,11 @@ enum Command {
         /// Keep a Stage-1 warm start for the plot every this many ticks (and tick 0).
         #[arg(long, default_value_t = 10)]
         warm_start_every: u64,
+        /// Lose each plan on its way to each neighbour with this probability (0 to 0.9),
+        /// seeded from the scenario: the agents' neighbour rules over a lossy link, in
+        /// lock step (see `fleet run` for the real thing).
+        #[arg(long, default_value_t = 0.0, value_parser = parse_loss)]
+        plan_loss: f64,
     },
     /// Run the fleet as processes (loopback simulator, gateway, agent per robot) over Zenoh.
     Run {
@@ -158,15 +163,31 @@ fn init_logging() {
         .try_init();
 }
 
+fn parse_loss(v: &str) -> Result<f64, String> {
+    let p: f64 = v
+        .parse()
+        .map_err(|_| format!("`{v}` is not a number (a probability, e.g. 0.2)"))?;
+    if (0.0..=0.9).contains(&p) {
+        Ok(p)
+    } else {
+        Err(format!("{p} is outside 0 to 0.9 (a probability, e.g. 0.2)"))
+    }
+}
+
 fn sim_cmd(
     path: &std::path::Path,
     out: &std::path::Path,
     strict: bool,
-    warm_start_every: u64,
+    opts: SimOptions,
 ) -> Result<ExitCode, CliError> {
     let s = Scenario::from_file(path).map_err(|e| CliError::scenario(path, e))?;
+    let loss = if opts.plan_loss > 0.0 {
+        format!(", {:.0} % of plans lost", 100.0 * opts.plan_loss)
+    } else {
+        String::new()
+    };
     eprintln!(
-        "fleet sim: {} ({}), {} robots, {} ticks of {} s ...",
+        "fleet sim: {} ({}), {} robots, {} ticks of {} s{loss} ...",
         s.name,
         report::controller_name(s.controller),
         s.robots.len(),
@@ -174,7 +195,7 @@ fn sim_cmd(
         s.dt
     );
     let started = Instant::now();
-    let res = sim::run(&s, SimOptions { warm_start_every })?;
+    let res = sim::run(&s, opts)?;
     eprintln!(
         "fleet sim: simulated in {:.2} s wall clock; writing {}",
         started.elapsed().as_secs_f64(),
@@ -328,7 +349,16 @@ fn main() -> Result<ExitCode, CliError> {
             out,
             strict,
             warm_start_every,
-        } => sim_cmd(&scenario, &out, strict, warm_start_every),
+            plan_loss,
+        } => sim_cmd(
+            &scenario,
+            &out,
+            strict,
+            SimOptions {
+                warm_start_every,
+                plan_loss,
+            },
+        ),
         Command::Bench {
             scenario,
             ticks,
