@@ -302,9 +302,40 @@ pub enum FallbackReason {
     /// which keeps the pair apart whichever plan of this robot the neighbour solves
     /// against.
     NeighbourLate,
-    /// A networked agent's tick that fell back, as a recorder sees it: the status message
-    /// carries no reason (the agent's log names it).
+    /// A networked agent's tick that fell back for a reason the recorder does not know
+    /// (a status code of a newer agent).
     Unreported,
+}
+
+impl FallbackReason {
+    /// The code a status message carries (`proto::Status::fallback_reason`; 0 is "did
+    /// not fall back").
+    pub fn code(self) -> u8 {
+        match self {
+            Self::Stage1Failed => 1,
+            Self::Stage2Failed => 2,
+            Self::SlackActive => 3,
+            Self::RolloutViolation => 4,
+            Self::InvalidState => 5,
+            Self::NeighbourLate => 6,
+            Self::Unreported => 255,
+        }
+    }
+
+    /// The reason of a status code: `None` for 0, `Unreported` for a code this version
+    /// does not know.
+    pub fn from_code(code: u8) -> Option<Self> {
+        Some(match code {
+            0 => return None,
+            1 => Self::Stage1Failed,
+            2 => Self::Stage2Failed,
+            3 => Self::SlackActive,
+            4 => Self::RolloutViolation,
+            5 => Self::InvalidState,
+            6 => Self::NeighbourLate,
+            _ => Self::Unreported,
+        })
+    }
 }
 
 /// Outcome of a tick.
@@ -1289,5 +1320,29 @@ impl Controller {
     pub fn step(&mut self, k: u64, x: &State, neighbours: &[Neighbour<'_>]) -> TickOutput {
         self.stage1(k, x, neighbours);
         self.stage2(k, x, neighbours)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::FallbackReason;
+
+    #[test]
+    fn fallback_reasons_survive_the_status_code() {
+        use FallbackReason::*;
+        for r in [
+            Stage1Failed,
+            Stage2Failed,
+            SlackActive,
+            RolloutViolation,
+            InvalidState,
+            NeighbourLate,
+            Unreported,
+        ] {
+            assert_ne!(r.code(), 0);
+            assert_eq!(FallbackReason::from_code(r.code()), Some(r));
+        }
+        assert_eq!(FallbackReason::from_code(0), None);
+        assert_eq!(FallbackReason::from_code(77), Some(Unreported));
     }
 }

@@ -46,6 +46,10 @@ pub struct NetworkFigures {
     pub plan_bytes: [usize; 3],
     /// Plan latency from publish (sender stamp) to receipt here [ms]: median, p99, max.
     pub plan_latency_ms: [f64; 3],
+    /// Per robot: latency of the neighbours' plans from publish (sender stamp) to their
+    /// arrival at this robot's agent [ms], median, p99, max over its last 1000 (the
+    /// agent's last status).
+    pub neighbour_latency_ms: Vec<(u32, [f64; 3])>,
     /// Per robot: agent CPU share of one core [%] (mean over the run) and peak RSS [MiB].
     pub agents: Vec<AgentUsage>,
     /// Per robot: the agent's last counters.
@@ -487,7 +491,10 @@ async fn record_loop(
                 stage1_ms: st.map_or(f64::NAN, |st| f64::from(st.stage1_ms)),
                 stage2_ms: st.map_or(f64::NAN, |st| f64::from(st.stage2_ms)),
                 status: match st {
-                    Some(st) if st.fallback => TickStatus::Fallback(FallbackReason::Unreported),
+                    Some(st) if st.fallback => TickStatus::Fallback(
+                        FallbackReason::from_code(st.fallback_reason)
+                            .unwrap_or(FallbackReason::Unreported),
+                    ),
                     _ => TickStatus::Solved,
                 },
                 coupled: st.map_or(0, |st| usize::from(st.neighbours)),
@@ -508,9 +515,12 @@ async fn record_loop(
     let mut lat: Vec<f64> = g.plan_latency_us.iter().map(|&u| u as f64 / 1e3).collect();
     lat.sort_by(f64::total_cmp);
     let mut counters = Vec::new();
+    let mut neighbour_latency_ms = Vec::new();
     for r in &s.robots {
         if let Some(st) = g.status.range((r.id, 0)..=(r.id, u64::MAX)).next_back() {
             counters.push((r.id, st.1.counters));
+            let us = st.1.plan_latency_us;
+            neighbour_latency_ms.push((r.id, us.map(|u| f64::from(u) / 1e3)));
         }
     }
     let agents = s
@@ -535,6 +545,7 @@ async fn record_loop(
             percentile(&lat, 0.99),
             lat.last().copied().unwrap_or(f64::NAN),
         ],
+        neighbour_latency_ms,
         agents,
         counters,
     };

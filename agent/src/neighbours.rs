@@ -148,18 +148,19 @@ impl NeighbourTable {
         self.counters
     }
 
-    /// Takes a payload received on the plan key of robot `key_robot`.
+    /// Takes a payload received on the plan key of robot `key_robot`; returns the
+    /// sender's stamp [µs since the Unix epoch].
     ///
     /// # Errors
     /// [`Dropped`] when the payload is not used (and counted).
-    pub fn on_plan(&mut self, key_robot: u32, bytes: &[u8]) -> Result<(), Dropped> {
+    pub fn on_plan(&mut self, key_robot: u32, bytes: &[u8]) -> Result<u64, Dropped> {
         let r = self.check_plan(key_robot, bytes);
         match r {
             Err(Dropped::Malformed(_)) => self.counters.malformed += 1,
             Err(Dropped::WrongVersion) => self.counters.wrong_version += 1,
             Err(Dropped::ForeignFleet) => self.counters.foreign_fleet += 1,
             Err(Dropped::Spoofed) => self.counters.spoofed += 1,
-            Ok(plan) => {
+            Ok((plan, stamp)) => {
                 let e = self.entries.entry(key_robot).or_insert_with(|| Entry {
                     plans: Vec::new(),
                     alive: false,
@@ -172,13 +173,13 @@ impl NeighbourTable {
                         e.plans.remove(0);
                     }
                 }
-                return Ok(());
+                return Ok(stamp);
             }
         }
-        r.map(|_| ())
+        r.map(|(_, stamp)| stamp)
     }
 
-    fn check_plan(&self, key_robot: u32, bytes: &[u8]) -> Result<Plan, Dropped> {
+    fn check_plan(&self, key_robot: u32, bytes: &[u8]) -> Result<(Plan, u64), Dropped> {
         let msg = decode::<PlanMsg>(bytes).map_err(|e| match e {
             DecodeError::Version(_) => Dropped::WrongVersion,
             e => Dropped::Malformed(e),
@@ -193,11 +194,12 @@ impl NeighbourTable {
             return Err(Dropped::Malformed(DecodeError::Malformed));
         }
         let states = msg.states();
-        Ok(Plan {
+        let plan = Plan {
             k: msg.k,
             inputs: vec![[0.0, 0.0]; states.len().saturating_sub(1)],
             states,
-        })
+        };
+        Ok((plan, msg.stamp_us))
     }
 
     /// A liveliness token of robot `robot` appeared (`alive`) or went away, at tick `k`.
@@ -493,7 +495,7 @@ mod tests {
     fn bad_payloads_are_dropped_and_counted() {
         let mut t = table();
         assert!(matches!(
-            t.on_plan(2, &[1, 6, 0xff]),
+            t.on_plan(2, &[tubefleet_proto::PROTOCOL_VERSION, 6, 0xff]),
             Err(Dropped::Malformed(_))
         ));
         let good = payload("f", 2, 1, 0.0);
@@ -502,7 +504,7 @@ mod tests {
             Err(Dropped::Malformed(_))
         ));
         let mut v = good.clone();
-        v[0] = 2;
+        v[0] = tubefleet_proto::PROTOCOL_VERSION + 1;
         assert_eq!(t.on_plan(2, &v), Err(Dropped::WrongVersion));
         assert_eq!(
             t.on_plan(2, &payload("other", 2, 1, 0.0)),

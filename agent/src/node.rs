@@ -131,7 +131,8 @@ pub fn now_unix_us() -> u64 {
 
 #[derive(Default)]
 struct Inbox {
-    plans: Vec<(u32, Vec<u8>)>,
+    /// Sender's key robot, payload, arrival [µs since the Unix epoch].
+    plans: Vec<(u32, Vec<u8>, u64)>,
     presence: Vec<(u32, bool)>,
     goals: Vec<Vec<u8>>,
     /// Latest pose, when it arrived, and the sender's stamp.
@@ -174,6 +175,7 @@ pub async fn run(
     let dt = scenario.dt;
     let rules = NeighbourRules::for_scenario(&scenario, GATEWAY_TIMEOUT_S + 0.1);
     let mut table = NeighbourTable::new(tag, spec.id, rules);
+    let mut latency = Latencies::default();
 
     let session = zenoh::open(zcfg).await.map_err(zerr)?;
     let inbox = Arc::new(Mutex::new(Inbox::default()));
@@ -185,7 +187,8 @@ pub async fn run(
         .callback(move |s| {
             if let Some(r) = keys::robot_of(&fleet_c, s.key_expr().as_str()) {
                 if let Ok(mut i) = ib.lock() {
-                    i.plans.push((r, s.payload().to_bytes().into_owned()));
+                    i.plans
+                        .push((r, s.payload().to_bytes().into_owned(), now_unix_us()));
                 }
             }
         })
@@ -309,12 +312,13 @@ pub async fn run(
         for (r, alive) in presence {
             table.on_presence(r, alive, k);
         }
-        for (r, bytes) in plans {
+        for (r, bytes, arrived) in plans {
             if r == spec.id {
                 continue; // our own plan, echoed by the all-plans subscription
             }
-            if let Err(e) = table.on_plan(r, &bytes) {
-                tracing::debug!(from = r, ?e, "plan payload dropped");
+            match table.on_plan(r, &bytes) {
+                Ok(stamp) => latency.push(arrived.saturating_sub(stamp)),
+                Err(e) => tracing::debug!(from = r, ?e, "plan payload dropped"),
             }
         }
         for bytes in goals {
@@ -464,6 +468,11 @@ pub async fn run(
             v: out.u[0],
             omega: out.u[1],
             fallback,
+            fallback_reason: match out.status {
+                TickStatus::Fallback(r) => r.code(),
+                TickStatus::Solved => 0,
+            },
+            plan_latency_us: latency.figures(),
         };
         if let Err(e) = status_pub.put(proto::encode(&status)).await {
             tracing::warn!("status publish failed: {e}");
@@ -478,6 +487,29 @@ pub async fn run(
     let _ = session.close().await;
     tracing::info!(robot = spec.id, "agent stopped");
     Ok(())
+}
+
+/// The latencies of the last [`Latencies::KEPT`] plans received [µs].
+#[derive(Debug, Default)]
+struct Latencies {
+    recent: std::collections::VecDeque<u32>,
+}
+
+impl Latencies {
+    const KEPT: usize = 1000;
+
+    fn push(&mut self, us: u64) {
+        if self.recent.len() == Self::KEPT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(us.min(u64::from(u32::MAX)) as u32);
+    }
+
+    /// Median, p99 and max (nearest rank); zeros when none.
+    fn figures(&self) -> [u32; 3] {
+        crate::bench::Quantiles::of(self.recent.iter().map(|&u| f64::from(u)))
+            .map_or([0; 3], |q| [q.median as u32, q.p99 as u32, q.max as u32])
+    }
 }
 
 /// A command to stand still, stamped now.

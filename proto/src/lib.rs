@@ -31,8 +31,10 @@ use serde::{de::DeserializeOwned, Serialize};
 pub use messages::{fleet_tag, Cmd, Counters, Goal, Odom, Pose2, Status, Truth};
 pub use plan::{PlanError, PlanMsg, PLAN_HEADING_STEP, PLAN_POSITION_STEP};
 
-/// Version of this wire protocol, the first byte of every payload.
-pub const PROTOCOL_VERSION: u8 = 1;
+/// Version of this wire protocol, the first byte of every payload. 2: `Status` gained
+/// `fallback_reason` and `plan_latency_us` (agents of version 1 and 2 drop each other's
+/// payloads and count them as `wrong_version`: flash a fleet with one version).
+pub const PROTOCOL_VERSION: u8 = 2;
 
 /// A message type with a fixed kind byte (the second byte of every payload).
 pub trait Message: Serialize + DeserializeOwned {

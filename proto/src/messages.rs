@@ -136,6 +136,13 @@ pub struct Status {
     pub omega: f64,
     /// Whether this tick fell back to the previous plan.
     pub fallback: bool,
+    /// Why it fell back (0 when it did not; the agent's `FallbackReason` codes, see
+    /// `tubefleet_agent::controller::FallbackReason::code`). Since protocol version 2.
+    pub fallback_reason: u8,
+    /// Latency of the neighbours' plans received by this agent, from the sender's stamp to
+    /// their arrival here [µs]: median, p99 and max over the last 1000 (0 when none yet).
+    /// Since protocol version 2.
+    pub plan_latency_us: [u32; 3],
 }
 impl Message for Status {
     const KIND: u8 = 5;

@@ -66,7 +66,9 @@ fn every_message_round_trips() {
         },
         v: 0.2,
         omega: -0.1,
-        fallback: false,
+        fallback: true,
+        fallback_reason: 7,
+        plan_latency_us: [350, 4_200, 9_000],
     });
     roundtrip(&PlanMsg::new(1, 2, 3, 99, 0, &[[0.0, 0.0, 0.0], [0.1, 0.0, 0.1]]).expect("plan"));
 }
@@ -81,7 +83,7 @@ fn golden_bytes_pin_the_wire_order() {
         v: 0.5,
         omega: -1.0,
     };
-    let mut want = vec![1u8, 1, 3, 1, 0xAC, 0x02];
+    let mut want = vec![2u8, 1, 3, 1, 0xAC, 0x02];
     want.extend_from_slice(&0.5f64.to_le_bytes());
     want.extend_from_slice(&(-1.0f64).to_le_bytes());
     assert_eq!(encode(&cmd), want);
@@ -91,7 +93,7 @@ fn golden_bytes_pin_the_wire_order() {
     // x 0.2 m → 100 (zig-zag 200 = 0xC8 0x01), y 0.4 m → 200 (400 = 0x90 0x03), θ 0;
     // Δ: x +50 (100 = 0x64), y 0, θ −0.1 rad → −16 (31 = 0x1F).
     let want = vec![
-        1u8, 6, 5, 2, 10, 0xC8, 0x01, 1, 0xC8, 0x01, 0x90, 0x03, 0x00, 1, 0x64, 0x00, 0x1F,
+        2u8, 6, 5, 2, 10, 0xC8, 0x01, 1, 0xC8, 0x01, 0x90, 0x03, 0x00, 1, 0x64, 0x00, 0x1F,
     ];
     assert_eq!(encode(&plan), want);
 

@@ -113,6 +113,20 @@ fn the_paper_scenario_arrives_over_zenoh_with_every_check_on_true_states() {
     let net = read_json(&out.join("network.json"));
     let max_plan = net["plan_bytes"][2].as_u64().expect("plan size");
     assert!(max_plan > 0 && max_plan <= 200, "plan of {max_plan} bytes");
+    // Every agent received its neighbours' plans and timed them (publish → arrival).
+    let lat = net["neighbour_latency_ms"].as_array().expect("latencies");
+    assert_eq!(lat.len(), 4, "{lat:?}");
+    for l in lat {
+        let (med, max) = (
+            l[1][0].as_f64().unwrap_or(0.0),
+            l[1][2].as_f64().unwrap_or(0.0),
+        );
+        assert!(
+            med > 0.0 && med <= max && max < 200.0,
+            "agent {}: {l}",
+            l[0]
+        );
+    }
     for f in ["trajectories.svg", "distances.svg", "solve_times.svg"] {
         assert!(out.join(f).exists(), "{f}");
     }

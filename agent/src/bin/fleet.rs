@@ -246,6 +246,12 @@ fn print_network(n: &NetworkFigures) {
         "plan latency           median {:.2} ms, p99 {:.2} ms, max {:.2} ms (publish → recorder)",
         n.plan_latency_ms[0], n.plan_latency_ms[1], n.plan_latency_ms[2]
     );
+    for (id, l) in &n.neighbour_latency_ms {
+        println!(
+            "agent {id:>3} plan latency median {:.2} ms, p99 {:.2} ms, max {:.2} ms (neighbours' plans, publish → this agent)",
+            l[0], l[1], l[2]
+        );
+    }
     for a in &n.agents {
         println!(
             "agent {:>3}              CPU {:5.1} % of a core, peak RSS {:.1} MiB",
