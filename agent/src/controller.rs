@@ -452,6 +452,12 @@ const ARRIVAL_RADIUS: f64 = 0.01;
 const STALL_STEPS: usize = 3;
 /// SQP iterations at the first tick (cold start).
 const COLD_ITERATIONS: u32 = 8;
+/// How fast [m per step] a relaxed obstacle-role clearance grows back to the full one
+/// (see `Controller::obstacle_clearance`): 0.1 m/s, a fifth of the top speed.
+const ESCAPE_RATE: f64 = 0.02;
+/// Steps before that growth starts: time to turn away first (a half turn at the
+/// tightened turn rate takes about four steps).
+const ESCAPE_AFTER: usize = 4;
 /// Safety slack above which a tick falls back [m]: see [`crate::ocp::SLACK_ACCEPT`].
 const SLACK_TOL: f64 = crate::ocp::SLACK_ACCEPT;
 
@@ -719,6 +725,14 @@ impl Controller {
         (d > ARRIVAL_RADIUS && vmax < slow) || (waits && d0 > 2.0 * self.cfg.goal_tolerance)
     }
 
+    /// Whether the goal lies more than 90° off the heading of a robot at `x` that is
+    /// more than twice the goal tolerance from it (the robot has to turn round).
+    fn goal_behind(&self, x: &State) -> bool {
+        let (dx, dy) = (self.goal[0] - x[0], self.goal[1] - x[1]);
+        dx.hypot(dy) > 2.0 * self.cfg.goal_tolerance
+            && model::wrap_angle(dy.atan2(dx) - x[2]).abs() > std::f64::consts::FRAC_PI_2
+    }
+
     /// Stage 1 (eq. 6) for tick `k` from measured state `x` (used only when there is no
     /// previous plan to anchor at, eq. 22). A no-op for DMPC. Callers time it.
     ///
@@ -862,6 +876,7 @@ impl Controller {
         let mut xs0 = vec![[0.0; 3]; n + 1];
         let mut us0 = vec![[0.0; 2]; n];
         let mut cold = false;
+        let mut reseeded = false;
         let x0 = match (kind, self.prev.as_ref(), warm_start.as_ref()) {
             (ControllerKind::DiDtmpc, Some(p), _)
                 if p.is_finite() && !escaping && !self.stalled(p) =>
@@ -879,6 +894,7 @@ impl Controller {
                 let x0 = p.state_at(k);
                 self.heuristic(goal, x0, 0.0, &robots, &mut xs0, &mut us0);
                 cold = true;
+                reseeded = true;
                 x0
             }
             (ControllerKind::Dmpc, Some(p), _)
@@ -901,6 +917,7 @@ impl Controller {
             .as_ref()
             .map(|w| w.states.clone())
             .unwrap_or_default();
+        let turning_round = reseeded && self.goal_behind(x);
         let ocp = &mut self.stage2_ocp;
         ocp.us.copy_from_slice(&us0);
         ocp.rollout(x0);
@@ -920,6 +937,23 @@ impl Controller {
             (1, 3)
         };
         let mut out = ocp.sqp(&data, min_it, max_it);
+        let slow = 0.1 * self.cfg.v_bounds[1];
+        let waits = ocp.us[0][0].abs() < slow;
+        if turning_round && !out.failed && out.max_safe_slack <= SLACK_TOL && waits {
+            // A stalled robot whose goal is behind it, and whose plan does not drive now:
+            // the go-to-goal rollout (turn towards the goal, then drive) from the measured
+            // state itself, when it keeps every exact constraint. The optimal plan can
+            // stand still for good: its nominal start takes the tube's freedom (18a) so
+            // that the control law cancels its first turn (the lateral and heading
+            // terms against a nominal −1.9 rad/s left ω ≈ 0), and the next tick plans
+            // the same (lock step with the agents' margins, seed 27; a netns mTLS run).
+            // From the measured state the feedback is zero and the turn is the robot's.
+            let mut hx = vec![[0.0; 3]; n + 1];
+            let mut hu = vec![[0.0; 2]; n];
+            self.heuristic(goal, *x, 0.0, &robots, &mut hx, &mut hu);
+            Self::take_if_safe(&mut self.stage2_ocp, *x, &hu, &data, &mut out);
+        }
+        let ocp = &mut self.stage2_ocp;
         if cold && !out.failed && out.max_safe_slack <= SLACK_TOL {
             Self::turn_first(ocp, &self.cfg, self.goal, &data, &mut out);
         }
@@ -1183,7 +1217,7 @@ impl Controller {
                     | NeighbourRole::Late { extra_margin } => (
                         dv,
                         dv[0] * pj[0] + dv[1] * pj[1]
-                            - self.obstacle_clearance(x, nb.plan.state_at(k), extra_margin),
+                            - self.obstacle_clearance(x, nb.plan.state_at(k), extra_margin, kk),
                     ),
                 };
                 self.nb_rows[kk * m + slot] = Some(NbRow { n: nrm, rhs });
@@ -1204,19 +1238,6 @@ impl Controller {
         ids
     }
 
-    /// The clearance [m] the nominal plan keeps from an `Obstacle`-role neighbour whose
-    /// plan is at `pj` now: g' + r_p + extra, or, when the robot at `x` is already nearer
-    /// than that, the distance it has (less [`3e-3`]).
-    ///
-    /// A neighbour turns into an obstacle suddenly (its plans are late, or it died), and
-    /// a cooperative pair is only g' + 2 r_p apart, less than the full clearance: the
-    /// rows would be infeasible at once, every tick would fall back, and the fallback
-    /// (the shifted plan, made when the neighbour was expected elsewhere) is what drove
-    /// robots into a dead neighbour. Relaxed, the robot may not come nearer than it is
-    /// (its true position stays within r_p of the nominal, so it can only creep by its
-    /// tracking error), and it can move around the neighbour or away from it. Never
-    /// below g' for the nominal, so that creeping stops there (true distance ≥ g' − r_p
-    /// ≥ g_min); nearer than that the tick needs slack and falls back.
     /// The obstacle-role neighbours whose plan stands still (held where they stop) as
     /// Stage-1 discs: centre, and the clearance Stage 2 keeps from them with δ in place
     /// of the tube radius, g' + δ + extra margin (relaxed like any Stage-1 obstacle
@@ -1283,9 +1304,49 @@ impl Controller {
         }
     }
 
-    fn obstacle_clearance(&self, x: &State, pj: State, extra_margin: f64) -> f64 {
+    /// The clearance [m] the nominal plan keeps at horizon step `kk` from an
+    /// `Obstacle`-role neighbour whose plan is at `pj` now: g' + r_p + extra, or, when
+    /// the robot at `x` is already nearer than that, the distance it has (less
+    /// [`crate::ocp::RELAX_GAP`]) growing by [`ESCAPE_RATE`] a step after the first
+    /// [`ESCAPE_AFTER`], up to the full clearance.
+    ///
+    /// A neighbour turns into an obstacle suddenly (it died, or went silent), and a
+    /// cooperative pair is only g' + 2 r_p apart, less than the full clearance: the
+    /// rows would be infeasible at once, every tick would fall back, and the fallback
+    /// (the shifted plan, made when the neighbour was expected elsewhere) is what drove
+    /// robots into a dead neighbour. Relaxed, the robot may not come nearer than it is
+    /// (its true position stays within r_p of the nominal, so it can only creep by its
+    /// tracking error), and its plan has to leave the extra margin — the disc where the
+    /// neighbour may be — at a walking pace. Without that growth a plan could circle
+    /// the hold point at the distance it had, inside the disc, and so pass the stopped
+    /// robot at 0.21 m (g_min 0.25; a robot that died while driving with its last plan
+    /// lost, `agent/tests/dead_neighbour.rs`). Never below g' for the nominal, so that
+    /// creeping stops there (true distance ≥ g' − r_p); nearer than that the tick
+    /// needs slack and falls back.
+    /// Replaces the solution by the rollout of `us` (clamped into the tightened input
+    /// box) from `x0` when that rollout keeps every exact safety constraint.
+    fn take_if_safe(ocp: &mut Ocp, x0: State, us: &[Input], data: &OcpData<'_>, out: &mut SqpOut) {
+        let (xs, keep) = (ocp.xs.clone(), ocp.us.clone());
+        for (u, h) in ocp.us.iter_mut().zip(us) {
+            for c in 0..2 {
+                let [lo, hi] = ocp.spec.u_bounds[c];
+                u[c] = h[c].clamp(lo, hi);
+            }
+        }
+        ocp.rollout(x0);
+        let v = ocp.rollout_violation(data);
+        if v <= crate::ocp::ROLLOUT_TOL {
+            out.rollout_violation = v;
+        } else {
+            ocp.us = keep;
+            ocp.xs = xs;
+        }
+    }
+
+    fn obstacle_clearance(&self, x: &State, pj: State, extra_margin: f64, kk: usize) -> f64 {
         let full = self.g_prime + self.tube.r_p + extra_margin.max(0.0);
-        let now = (x[0] - pj[0]).hypot(x[1] - pj[1]) - crate::ocp::RELAX_GAP;
+        let now = (x[0] - pj[0]).hypot(x[1] - pj[1]) - crate::ocp::RELAX_GAP
+            + ESCAPE_RATE * kk.saturating_sub(ESCAPE_AFTER) as f64;
         if now.is_finite() {
             full.min(now).max(self.g_prime)
         } else {

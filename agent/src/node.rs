@@ -104,6 +104,18 @@ pub fn realtime_scenario(s: &Scenario, margin: f64) -> Scenario {
     e
 }
 
+/// The controller configuration of an agent with real-time margin `margin` [m]: the
+/// clearances of [`realtime_scenario`], and no tolerance for plans that cut into the
+/// margins — a robot that the real-time mismatch has put inside them gets rows relaxed
+/// to where it is (`Ocp::obstacle_radius`, `Controller::obstacle_clearance`), by at most
+/// the margin, instead, so the margin is kept whole.
+pub fn agent_config(s: &Scenario, margin: f64) -> ControllerConfig {
+    let mut cfg = ControllerConfig::from_scenario(&realtime_scenario(s, margin));
+    cfg.safety_tolerance = 0.0;
+    cfg.relaxable = Some(margin.max(0.0));
+    cfg
+}
+
 /// Errors that stop an agent before or while it runs.
 #[derive(Debug, thiserror::Error)]
 pub enum NodeError {
@@ -164,13 +176,7 @@ pub async fn run(
         .ok_or(NodeError::UnknownRobot(opts.id))?;
     let fleet = scenario.name.clone();
     let tag = proto::fleet_tag(&fleet);
-    let mut cfg =
-        ControllerConfig::from_scenario(&realtime_scenario(&scenario, opts.realtime_margin));
-    // No tolerance for plans that cut into the margins: a robot that the real-time
-    // mismatch has put inside them gets rows relaxed to where it is (Ocp::obstacle_radius,
-    // Controller::obstacle_clearance) instead, so the margin is kept whole.
-    cfg.safety_tolerance = 0.0;
-    cfg.relaxable = Some(opts.realtime_margin.max(0.0));
+    let cfg = agent_config(&scenario, opts.realtime_margin);
     let mut ctl = Controller::new(&cfg, &spec)?;
     let dt = scenario.dt;
     let rules = NeighbourRules::for_scenario(&scenario, GATEWAY_TIMEOUT_S + 0.1);
@@ -408,6 +414,15 @@ pub async fn run(
             (out, stage1_ms, t1.elapsed().as_secs_f64() * 1e3)
         };
         last_u = out.u;
+        tracing::debug!(
+            k,
+            x = ?x_est,
+            u = ?out.u,
+            u_nominal = ?out.u_nominal,
+            status = ?out.status,
+            coupled = ?out.coupled,
+            "tick"
+        );
         let fallback = matches!(out.status, TickStatus::Fallback(_));
         if let TickStatus::Fallback(reason) = out.status {
             counters.fallback_ticks += 1;

@@ -77,6 +77,10 @@ pub struct SimOptions {
     /// Probability in [0, 1) that a plan does not reach a given neighbour (0: every
     /// robot holds every plan of the previous tick, the ideal exchange).
     pub plan_loss: f64,
+    /// Run the controllers as the agents configure them, with this real-time margin [m]
+    /// (`node::agent_config`: inflated clearances, no tolerance); None: the scenario's
+    /// own clearances, as the paper.
+    pub agent_margin: Option<f64>,
 }
 
 impl Default for SimOptions {
@@ -84,6 +88,7 @@ impl Default for SimOptions {
         Self {
             warm_start_every: 10,
             plan_loss: 0.0,
+            agent_margin: None,
         }
     }
 }
@@ -109,7 +114,10 @@ fn ms(since: Instant) -> f64 {
 /// # Errors
 /// [`ControllerError`] when a controller cannot be built from the scenario.
 pub fn run(s: &Scenario, opts: SimOptions) -> Result<SimResult, ControllerError> {
-    let cfg = ControllerConfig::from_scenario(s);
+    let cfg = opts.agent_margin.map_or_else(
+        || ControllerConfig::from_scenario(s),
+        |m| crate::node::agent_config(s, m),
+    );
     let mut ctls = s
         .robots
         .iter()

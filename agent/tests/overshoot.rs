@@ -27,3 +27,30 @@ fn a_robot_past_its_goal_facing_away_turns_round_and_arrives() {
         s.goal_tolerance
     );
 }
+
+/// A robot that has to turn round mid-route (its goal behind it, 0.58 m away) must
+/// turn: with the agents' configuration (real-time margin 15 mm), seed 27 of the paper
+/// scenario left robot 2 standing at (0.98, 1.80) for good. Its nominal start took the
+/// tube's freedom so that the control law cancelled the plan's first turn (applied
+/// ω ≈ 0 against a nominal −1.9 rad/s), and the next tick planned the same; a netns mTLS
+/// run stranded robot 4 the same way. Every robot arrives within 20 s, no violation.
+#[test]
+fn a_robot_that_must_turn_round_mid_route_does_so_with_the_agents_margins() {
+    use tubefleet_agent::metrics::evaluate;
+    let path = format!(
+        "{}/../deploy/scenarios/paper-sim.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let mut s = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    s.seed = 27;
+    s.duration = 20.0;
+    let opts = SimOptions {
+        agent_margin: Some(tubefleet_agent::node::DEFAULT_REALTIME_MARGIN),
+        ..SimOptions::default()
+    };
+    let r = sim::run(&s, opts).unwrap_or_else(|e| panic!("{e}"));
+    let m = evaluate(&s, &r.records, &r.final_states);
+    let times: Vec<_> = m.robots.iter().map(|r| (r.id, r.travel_time)).collect();
+    assert!(m.all_reached(), "travel times {times:?}");
+    assert!(m.violations(&s).is_empty(), "{:?}", m.violations(&s));
+}

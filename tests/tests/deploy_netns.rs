@@ -258,11 +258,16 @@ fn run_fleet(o: &Opts) -> Outcome {
             ns: host.ns.clone(),
             program: u.program.clone(),
             args: u.args.clone(),
+            // The unit's RUST_LOG; `TF_NETNS_RUST_LOG` replaces it (e.g.
+            // `info,tubefleet_agent=debug` logs every tick of every agent).
             env: u
                 .env
                 .iter()
                 .filter(|(k, _)| k.as_str() == "RUST_LOG")
-                .map(|(k, v)| (k.clone(), v.clone()))
+                .map(|(k, v)| {
+                    let v = std::env::var("TF_NETNS_RUST_LOG").unwrap_or(v.clone());
+                    (k.clone(), v)
+                })
                 .collect(),
         };
         gateways.push(Proc::start(spec(format!("gateway-{id}"), &g)).expect("gateway"));

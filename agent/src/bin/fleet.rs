@@ -363,6 +363,7 @@ fn main() -> Result<ExitCode, CliError> {
             SimOptions {
                 warm_start_every,
                 plan_loss,
+                ..SimOptions::default()
             },
         ),
         Command::Bench {
