@@ -1289,19 +1289,9 @@ impl Controller {
         {
             return;
         }
-        let [w_lo, w_hi] = ocp.spec.u_bounds[1];
-        let w = (head / c.dt).clamp(w_lo, w_hi);
-        let (xs, us) = (ocp.xs.clone(), ocp.us.clone());
-        ocp.us.iter_mut().for_each(|u| *u = [0.0, 0.0]);
-        ocp.us[0] = [0.0, w];
-        ocp.rollout(x0);
-        let v = ocp.rollout_violation(data);
-        if v <= crate::ocp::ROLLOUT_TOL {
-            out.rollout_violation = v;
-        } else {
-            ocp.us = us;
-            ocp.xs = xs;
-        }
+        let mut us = vec![[0.0, 0.0]; ocp.us.len()];
+        us[0] = [0.0, head / c.dt];
+        Self::take_if_safe(ocp, x0, &us, data, out);
     }
 
     /// The clearance [m] the nominal plan keeps at horizon step `kk` from an
