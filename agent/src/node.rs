@@ -414,15 +414,41 @@ pub async fn run(
             (out, stage1_ms, t1.elapsed().as_secs_f64() * 1e3)
         };
         last_u = out.u;
-        tracing::debug!(
-            k,
-            x = ?x_est,
-            u = ?out.u,
-            u_nominal = ?out.u_nominal,
-            status = ?out.status,
-            coupled = ?out.coupled,
-            "tick"
-        );
+        if tracing::enabled!(tracing::Level::DEBUG) {
+            // The closest approach of this tick's plan to each neighbour's plan used
+            // (id, distance [m], horizon step): the pair rows keep it ≥ g' + 2 r_p.
+            let gaps: Vec<(u32, f64, u64)> = held
+                .iter()
+                .filter(|nb| {
+                    !matches!(nb.role, crate::controller::NeighbourRole::Late { extra_margin }
+                        if extra_margin.is_infinite())
+                })
+                .map(|nb| {
+                    (0..=scenario.horizon as u64)
+                        .map(|i| {
+                            let (a, b) = (out.plan.state_at(k + i), nb.plan.state_at(k + i));
+                            ((a[0] - b[0]).hypot(a[1] - b[1]), i)
+                        })
+                        .fold((nb.id, f64::INFINITY, 0), |m, (d, i)| {
+                            if d < m.1 {
+                                (nb.id, d, i)
+                            } else {
+                                m
+                            }
+                        })
+                })
+                .collect();
+            tracing::debug!(
+                k,
+                x = ?x_est,
+                u = ?out.u,
+                u_nominal = ?out.u_nominal,
+                status = ?out.status,
+                coupled = ?out.coupled,
+                gaps = ?gaps,
+                "tick"
+            );
+        }
         let fallback = matches!(out.status, TickStatus::Fallback(_));
         if let TickStatus::Fallback(reason) = out.status {
             counters.fallback_ticks += 1;
