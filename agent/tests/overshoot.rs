@@ -6,13 +6,17 @@
 use tubefleet_agent::scenario::{RobotSpec, Scenario};
 use tubefleet_agent::sim::{self, SimOptions};
 
-#[test]
-fn a_robot_past_its_goal_facing_away_turns_round_and_arrives() {
+fn paper_sim() -> Scenario {
     let path = format!(
         "{}/../deploy/scenarios/paper-sim.toml",
         env!("CARGO_MANIFEST_DIR")
     );
-    let mut s = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    Scenario::from_file(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+#[test]
+fn a_robot_past_its_goal_facing_away_turns_round_and_arrives() {
+    let mut s = paper_sim();
     s.robots = vec![RobotSpec {
         id: 1,
         start: [1.9995, 1.8366, 0.8367],
@@ -37,11 +41,7 @@ fn a_robot_past_its_goal_facing_away_turns_round_and_arrives() {
 #[test]
 fn a_robot_that_must_turn_round_mid_route_does_so_with_the_agents_margins() {
     use tubefleet_agent::metrics::evaluate;
-    let path = format!(
-        "{}/../deploy/scenarios/paper-sim.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let mut s = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let mut s = paper_sim();
     s.seed = 27;
     s.duration = 20.0;
     let opts = SimOptions {
