@@ -20,7 +20,10 @@
 //!   token is there but none of whose plans has arrived yet (its first tick's
 //!   announcement was lost) is `Late` with an infinite margin: it may be anywhere.
 //! - **Stale**: no plan for more than `stale_after` ticks, or its token is **gone** →
-//!   an obstacle held where it stands when its gateway's command timeout stops it: the
+//!   an obstacle held where it stands when its gateway's command timeout stops it (a
+//!   stale robot whose token is still there is also `Late`: it may be alive and
+//!   driving, its plans late, so this robot holds its course as well; over 20 % loss
+//!   with a starved CPU, a robot treated as stopped while it drove came to 0.15 m): the
 //!   last command it can have received is the first input of its last plan, which its
 //!   gateway keeps applying, so the hold point is that input (recovered from the plan's
 //!   first two states) applied from the plan's first state for `stop_after` seconds —
@@ -291,6 +294,21 @@ impl NeighbourTable {
                         extra_margin: extra,
                     },
                 });
+                if !gone {
+                    // Silent but its token is there: it may as well be driving, its
+                    // plans late (a starved CPU, a lossy link), and solving against
+                    // ours. So this robot also holds its course (and brakes before the
+                    // point where the robot would have stopped).
+                    late += 1;
+                    let m = k.saturating_sub(1).saturating_sub(newest.k) as f64;
+                    out.push(TickNeighbour {
+                        id,
+                        plan: newest.clone(),
+                        role: NeighbourRole::Late {
+                            extra_margin: (m + 1.0) * step,
+                        },
+                    });
+                }
             } else {
                 late += 1;
                 let m = k.saturating_sub(1).saturating_sub(newest.k) as f64;
@@ -412,6 +430,23 @@ mod tests {
             }
         );
         assert_eq!(t.counters().late_plans, 1);
+    }
+
+    #[test]
+    fn a_silent_robot_whose_token_is_there_is_an_obstacle_and_late_too() {
+        let mut t = table();
+        t.on_presence(2, true, 0);
+        t.on_plan(2, &payload("f", 2, 3, 0.0)).expect("ok");
+        let n = t.for_tick(10);
+        assert_eq!(n.len(), 2, "{n:?}");
+        assert!(matches!(n[0].role, NeighbourRole::Obstacle { .. }));
+        assert!(matches!(n[1].role, NeighbourRole::Late { .. }));
+        assert_eq!(n[1].plan.k, 3);
+        // Once its token has gone it is an obstacle only.
+        t.on_presence(2, false, 10);
+        let n = t.for_tick(11);
+        assert_eq!(n.len(), 1, "{n:?}");
+        assert!(matches!(n[0].role, NeighbourRole::Obstacle { .. }));
     }
 
     #[test]
