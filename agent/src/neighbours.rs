@@ -268,7 +268,9 @@ impl NeighbourTable {
                     plan: p.clone(),
                     role: NeighbourRole::Cooperative,
                 });
-            } else if gone || stale {
+                continue;
+            }
+            if gone || stale {
                 // Stopped where its gateway's timeout leaves it. Its plans from after
                 // `newest` up to the tick before its token went may have been sent and
                 // lost; then only `newest`'s first input is known.
@@ -294,22 +296,12 @@ impl NeighbourTable {
                         extra_margin: extra,
                     },
                 });
-                if !gone {
-                    // Silent but its token is there: it may as well be driving, its
-                    // plans late (a starved CPU, a lossy link), and solving against
-                    // ours. So this robot also holds its course (and brakes before the
-                    // point where the robot would have stopped).
-                    late += 1;
-                    let m = k.saturating_sub(1).saturating_sub(newest.k) as f64;
-                    out.push(TickNeighbour {
-                        id,
-                        plan: newest.clone(),
-                        role: NeighbourRole::Late {
-                            extra_margin: (m + 1.0) * step,
-                        },
-                    });
-                }
-            } else {
+            }
+            if !gone {
+                // Late, or silent while its token is there: it may be driving, its plans
+                // late (a starved CPU, a lossy link), and solving against ours. So this
+                // robot holds its course (a silent one also as an obstacle where it would
+                // have stopped, so that the held plan brakes before it).
                 late += 1;
                 let m = k.saturating_sub(1).saturating_sub(newest.k) as f64;
                 out.push(TickNeighbour {
