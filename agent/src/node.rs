@@ -441,6 +441,7 @@ pub async fn run(
             tracing::debug!(
                 k,
                 x = ?x_est,
+                z = ?out.plan.states.first(),
                 u = ?out.u,
                 u_nominal = ?out.u_nominal,
                 status = ?out.status,

@@ -153,18 +153,24 @@ impl Lan {
     }
 
     /// Drops `percent` % of the packets arriving at `host` from the LAN, at random
-    /// (`nft … numgen random mod 100 < percent drop`; traffic on `lo` is spared: a
-    /// robot's agent and gateway share a computer).
+    /// (`nft … numgen random mod 100 < percent drop`), except those from the addresses
+    /// in `spared`. Traffic on `lo` is spared too: a robot's agent and gateway share a
+    /// computer.
     ///
     /// # Errors
     /// The `nft` command that failed.
-    pub fn set_loss(&self, host: &Host, percent: u32) -> Result<(), String> {
+    pub fn set_loss(&self, host: &Host, percent: u32, spared: &[&str]) -> Result<(), String> {
         let ns = host.ns.as_str();
         let nft = |rule: &str| run(&["ip", "netns", "exec", ns, "nft", rule]);
         nft("add table inet tubefleet_loss")?;
         nft("add chain inet tubefleet_loss input { type filter hook input priority -100; policy accept; }")?;
+        let from = if spared.is_empty() {
+            String::new()
+        } else {
+            format!("ip saddr != {{ {} }} ", spared.join(", "))
+        };
         nft(&format!(
-            "add rule inet tubefleet_loss input iifname \"{}\" numgen random mod 100 < {percent} counter drop",
+            "add rule inet tubefleet_loss input iifname \"{}\" {from}numgen random mod 100 < {percent} counter drop",
             host.iface
         ))?;
         Ok(())

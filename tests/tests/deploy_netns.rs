@@ -203,8 +203,13 @@ fn run_fleet(o: &Opts) -> Outcome {
     };
     let lan = Lan::new(n + extra).expect("namespaces");
     if let Some(p) = o.loss_percent {
-        for h in &lan.hosts {
-            lan.set_loss(h, p).expect("nft");
+        // The robots' links lose packets; the recorder's do not. It stands for a motion
+        // capture system on its own wired network, and the safety figures are only as
+        // good as its samples: with loss on its link too, it once got 90 of robot 4's
+        // ~950 truth samples (CI) and could not tell whether robot 4 kept its distance.
+        let recorder = lan.hosts[n].ip.as_str();
+        for h in &lan.hosts[..n] {
+            lan.set_loss(h, p, &[recorder]).expect("nft");
         }
     }
 
@@ -439,7 +444,7 @@ fn run_fleet(o: &Opts) -> Outcome {
                 .expect("json");
         intr.push((name, v));
     }
-    let dropped = lan.hosts.iter().map(|h| lan.dropped(h)).collect();
+    let dropped = lan.hosts[..n].iter().map(|h| lan.dropped(h)).collect();
     let restarts = agents.iter().map(|(id, s)| (*id, s.restarts())).collect();
     drop(agents);
     drop(gateways);
@@ -476,9 +481,30 @@ fn assert_arrived_safely(name: &str, out: &Outcome) {
     );
     assert!(
         r["grid_points_all_robots"].as_u64().unwrap_or(0) > 100,
-        "{name}: too few samples with every robot's truth (logs in {})",
+        "{name}: too few samples with every robot's truth: {} (logs in {})",
+        coverage(out),
         out.dir.display()
     );
+}
+
+/// Per robot: truth samples the recorder got, its first one and the longest gap [s].
+fn coverage(out: &Outcome) -> String {
+    out.report["robots"]
+        .as_object()
+        .map(|m| {
+            m.iter()
+                .map(|(id, r)| {
+                    format!(
+                        "{id}: {} samples, first {:.2} s, longest gap {:.2} s",
+                        r["samples"],
+                        fnum(&r["first_sample_s"]),
+                        fnum(&r["max_sample_gap_s"])
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; ")
+        })
+        .unwrap_or_default()
 }
 
 /// Prints a figure and appends it to target/tmp/deploy-figures.txt.
@@ -551,7 +577,7 @@ fn netns_fleet_arrives_with_20_percent_packet_loss() {
     });
     assert!(
         out.dropped.iter().all(|d| d.is_some_and(|n| n > 0)),
-        "nft dropped nothing on some host: {:?}",
+        "nft dropped nothing on some robot's host: {:?}",
         out.dropped
     );
     let late: Vec<u64> = out.report["robots"]
@@ -563,12 +589,13 @@ fn netns_fleet_arrives_with_20_percent_packet_loss() {
         })
         .unwrap_or_default();
     figure(format!(
-        "netns 20% loss: fleet arrival {:.2} s (per robot {}), min pair {:.3} m, min clearance {:.3} m, packets dropped per host {:?}, late plans per robot {late:?}, test {:.1} s",
+        "netns 20% loss: fleet arrival {:.2} s (per robot {}), min pair {:.3} m, min clearance {:.3} m, packets dropped per robot host {:?}, late plans per robot {late:?}, truth seen {}, test {:.1} s",
         fnum(&out.report["fleet_arrival_s"]),
         arrivals(&out),
         fnum(&out.report["min_pairwise_distance"]),
         fnum(&out.report["min_obstacle_clearance"]),
         out.dropped,
+        coverage(&out),
         t.elapsed().as_secs_f64()
     ));
     assert_arrived_safely("20 % loss", &out);
