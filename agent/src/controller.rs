@@ -302,6 +302,11 @@ pub enum FallbackReason {
     /// which keeps the pair apart whichever plan of this robot the neighbour solves
     /// against.
     NeighbourLate,
+    /// The measured state was far outside the tube around the nominal
+    /// ([`Controller::tracking_lost`]): the robot did not follow its commands (a gateway
+    /// or motor link that stalled, a robot held or pushed). The tick stops the robot
+    /// where it is and publishes that; the next tick plans afresh from there.
+    TrackingLost,
     /// A networked agent's tick that fell back for a reason the recorder does not know
     /// (a status code of a newer agent).
     Unreported,
@@ -318,6 +323,7 @@ impl FallbackReason {
             Self::RolloutViolation => 4,
             Self::InvalidState => 5,
             Self::NeighbourLate => 6,
+            Self::TrackingLost => 7,
             Self::Unreported => 255,
         }
     }
@@ -333,6 +339,7 @@ impl FallbackReason {
             4 => Self::RolloutViolation,
             5 => Self::InvalidState,
             6 => Self::NeighbourLate,
+            7 => Self::TrackingLost,
             _ => Self::Unreported,
         })
     }
@@ -460,6 +467,14 @@ const ESCAPE_RATE: f64 = 0.02;
 const ESCAPE_AFTER: usize = 4;
 /// Safety slack above which a tick falls back [m]: see [`crate::ocp::SLACK_ACCEPT`].
 const SLACK_TOL: f64 = crate::ocp::SLACK_ACCEPT;
+
+/// How far beyond the tube and the relaxable margin the measured position may be from
+/// the nominal [m], and the heading beyond h_θ [rad], before the tick counts the
+/// tracking as lost (`Controller::tracking_lost`). Networked agents on paper-sim are
+/// within 34 mm and 0.49 rad of their nominal (10 lossy netns runs, 3500 ticks: r_p
+/// 13 mm, margin 15 mm, h_θ 0.18 rad); a gateway that stalled for 2.4 s put one 86 mm and
+/// 1.3 rad off after a tick and 0.4 m off later.
+const TRACKING_SLACK: [f64; 2] = [0.03, 0.6];
 
 /// How far [m] a fallback plan may cross a neighbour row before it brakes (rounding).
 const BRAKE_TOL: f64 = 1e-3;
@@ -846,12 +861,15 @@ impl Controller {
             }
         }
         let mut coupled = self.neighbour_rows(k, x, neighbours);
+        coupled.extend_from_slice(&self.late);
+        if self.tracking_lost(k, x) {
+            return self.stop_here(k, x, warm_start, coupled);
+        }
         if !self.late.is_empty() {
             // Hold the course: the pair stays apart whichever plan of ours the late
             // neighbour solves against (it got our previous plan and keeps its half of
             // the gap to it, or it did not and holds its own course). Solving afresh
             // against its older plan could take the half it is entitled to.
-            coupled.extend_from_slice(&self.late);
             return self.fallback(
                 k,
                 x,
@@ -1047,6 +1065,53 @@ impl Controller {
                     .control(x, nominal, u_nominal, c.v_bounds, c.omega_bounds)
             }
             _ => saturate(*u_nominal, c.v_bounds, c.omega_bounds),
+        }
+    }
+
+    /// Whether the measured state `x` is so far from the nominal of tick `k` (the
+    /// previous plan's state) that the tube no longer holds: the position more than
+    /// r_p + the relaxable margin + `TRACKING_SLACK[0]` off, or the heading more than
+    /// h_θ + `TRACKING_SLACK[1]`. Following the plan from there would be the control
+    /// law (19) outside the set it is designed for, saturated, chasing a nominal that
+    /// the neighbours believe is where the robot is: after a 2.4 s gateway stall it
+    /// drove a robot through an obstacle's margin and to 0.11 m of another (netns,
+    /// 20 % loss). Only DI-DTMPC has a nominal to lose (DMPC plans from `x`).
+    pub fn tracking_lost(&self, k: u64, x: &State) -> bool {
+        if self.cfg.kind != ControllerKind::DiDtmpc {
+            return false;
+        }
+        let Some(p) = self.prev.as_ref().filter(|p| p.is_finite()) else {
+            return false;
+        };
+        let z = p.state_at(k);
+        let relax = self.cfg.relaxable.unwrap_or(self.tube.r_p);
+        let pos = (x[0] - z[0]).hypot(x[1] - z[1]);
+        let heading = model::wrap_angle(x[2] - z[2]).abs();
+        pos > self.tube.r_p + relax + TRACKING_SLACK[0]
+            || heading > self.tube.h_theta + TRACKING_SLACK[1]
+    }
+
+    /// The tick of a robot that lost its tracking: stop (u = 0; a unicycle stops at
+    /// once) and publish a plan that stands at the measured state, so the neighbours
+    /// see where the robot is; the next tick finds a stalled plan and re-seeds from it.
+    fn stop_here(
+        &mut self,
+        k: u64,
+        x: &State,
+        warm_start: Option<Plan>,
+        coupled: Vec<u32>,
+    ) -> TickOutput {
+        let plan = Plan::stationary(k, *x, self.cfg.horizon);
+        self.prev = Some(plan.clone());
+        TickOutput {
+            u: saturate([0.0, 0.0], self.cfg.v_bounds, self.cfg.omega_bounds),
+            u_nominal: [0.0, 0.0],
+            plan,
+            warm_start,
+            status: TickStatus::Fallback(FallbackReason::TrackingLost),
+            stage1: self.stage1_report,
+            stage2: StageReport::default(),
+            coupled,
         }
     }
 
@@ -1388,6 +1453,7 @@ mod tests {
             RolloutViolation,
             InvalidState,
             NeighbourLate,
+            TrackingLost,
             Unreported,
         ] {
             assert_ne!(r.code(), 0);

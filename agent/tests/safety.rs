@@ -526,6 +526,82 @@ fn a_late_neighbour_makes_the_robot_hold_its_course() {
     assert_eq!(again.status, TickStatus::Solved);
 }
 
+/// A robot whose commands stop reaching the wheels (a gateway or motor link that
+/// stalled) falls behind its nominal. The first tick that finds it outside the tube
+/// stops it where it is and publishes that, instead of chasing the nominal with the
+/// control law saturated; once the wheels follow again it plans afresh from there,
+/// keeps to its new plans and arrives.
+#[test]
+fn a_robot_whose_wheels_stopped_following_stops_and_replans_from_where_it_is() {
+    use tubefleet_agent::controller::*;
+    use tubefleet_agent::model::{step, wrap_angle};
+    let s = scenario("paper-sim");
+    let cfg = tubefleet_agent::node::agent_config(&s, 0.015);
+    let me = &s.robots[0];
+    let mut c = Controller::new(&cfg, me).unwrap_or_else(|e| panic!("{e}"));
+    let off =
+        |x: &[f64; 3], z: &[f64; 3]| ((x[0] - z[0]).hypot(x[1] - z[1]), wrap_angle(x[2] - z[2]));
+    let mut x = me.start;
+    let mut k = 0;
+    // Drive for a second: the wheels follow, nothing is lost.
+    for _ in 0..5 {
+        k += 1;
+        let out = c.step(k, &x, &[]);
+        assert_ne!(
+            out.status,
+            TickStatus::Fallback(FallbackReason::TrackingLost),
+            "tick {k}"
+        );
+        x = step(&x, &out.u, s.dt, s.integrator);
+    }
+    let moving = c.step(k + 1, &x, &[]);
+    k += 1;
+    assert!(
+        moving.u[0] > 0.2,
+        "should be driving by now: {:?}",
+        moving.u
+    );
+    // The wheels stop following: the robot stands while the controller ticks on.
+    let mut stopped_at = None;
+    for _ in 0..3 {
+        k += 1;
+        let out = c.step(k, &x, &[]);
+        if out.status == TickStatus::Fallback(FallbackReason::TrackingLost) {
+            assert_eq!(out.u, [0.0, 0.0], "tick {k}: a lost robot stops");
+            for st in &out.plan.states {
+                assert_eq!(st, &x, "tick {k}: the plan stands where the robot is");
+            }
+            stopped_at = Some(k);
+            break;
+        }
+    }
+    stopped_at.expect("no tick noticed that the robot stood still");
+    // The wheels follow again: the next plans start at the robot and it keeps to them.
+    let mut worst: (f64, f64) = (0.0, 0.0);
+    let mut arrived = None;
+    for _ in 0..80 {
+        k += 1;
+        let out = c.step(k, &x, &[]);
+        assert_ne!(
+            out.status,
+            TickStatus::Fallback(FallbackReason::TrackingLost),
+            "tick {k}: lost again after the wheels followed"
+        );
+        let (p, h) = off(&x, &out.plan.states[0]);
+        worst = (worst.0.max(p), worst.1.max(h.abs()));
+        x = step(&x, &out.u, s.dt, s.integrator);
+        if (x[0] - me.goal[0]).hypot(x[1] - me.goal[1]) <= s.goal_tolerance {
+            arrived = Some(k);
+            break;
+        }
+    }
+    assert!(arrived.is_some(), "never arrived; at {x:?}");
+    assert!(
+        worst.0 < 0.03 && worst.1 < 0.5,
+        "tracking after the stall: {worst:?}"
+    );
+}
+
 /// On-CPU time of this thread [ms] (Linux schedstat; NaN elsewhere): solve times that
 /// do not count the time other processes hold the core on a shared machine.
 fn thread_cpu_ms() -> f64 {
