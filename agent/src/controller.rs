@@ -664,6 +664,21 @@ impl Controller {
         out_x: &mut [State],
         out_u: &mut [Input],
     ) {
+        self.heuristic_around(goal, x0, margin, robots, false, out_x, out_u);
+    }
+
+    /// [`Self::heuristic`], passing obstacles on the other side when `other_side`.
+    #[allow(clippy::too_many_arguments)]
+    fn heuristic_around(
+        &self,
+        goal: State,
+        x0: State,
+        margin: f64,
+        robots: &[[f64; 2]],
+        other_side: bool,
+        out_x: &mut [State],
+        out_u: &mut [Input],
+    ) {
         let c = &self.cfg;
         let mut x = x0;
         out_x[0] = x;
@@ -682,7 +697,11 @@ impl Controller {
                 if od < r + 0.25 {
                     // Tangential detour, side chosen by the goal direction (left on a tie).
                     let cross = ox * dy - oy * dx;
-                    let side = if robot || cross >= 0.0 { 1.0 } else { -1.0 };
+                    let side = if robot || (cross >= 0.0) != other_side {
+                        1.0
+                    } else {
+                        -1.0
+                    };
                     let (tx, ty) = (-oy / od * side, ox / od * side);
                     let w = ((r + 0.25 - od) / 0.25).clamp(0.0, 1.0);
                     let dn = d.max(1e-9);
@@ -955,6 +974,28 @@ impl Controller {
             (1, 3)
         };
         let mut out = ocp.sqp(&data, min_it, max_it);
+        if reseeded && (out.failed || out.max_safe_slack > SLACK_TOL) {
+            // The seed's way round an obstacle may be closed (by a neighbour's plane), and
+            // the SQP does not change sides: every tick re-seeds the same and needs the
+            // same slack. A robot south of paper-sim's central obstacle whose way round
+            // its east side a robot standing at its goal closed stood so for 6 s
+            // (`fleet run`, one run in about 30). Try the other way round.
+            let mut hx = vec![[0.0; 3]; n + 1];
+            let mut hu = vec![[0.0; 2]; n];
+            self.heuristic_around(goal, x0, 0.0, &robots, true, &mut hx, &mut hu);
+            let ocp = &mut self.stage2_ocp;
+            let (keep_x, keep_u) = (ocp.xs.clone(), ocp.us.clone());
+            ocp.us.copy_from_slice(&hu);
+            ocp.rollout(x0);
+            let other = ocp.sqp(&data, min_it, max_it);
+            if !other.failed && other.max_safe_slack <= SLACK_TOL {
+                out = other;
+            } else {
+                ocp.xs = keep_x;
+                ocp.us = keep_u;
+            }
+        }
+        let ocp = &mut self.stage2_ocp;
         let slow = 0.1 * self.cfg.v_bounds[1];
         let waits = ocp.us[0][0].abs() < slow;
         if turning_round && !out.failed && out.max_safe_slack <= SLACK_TOL && waits {

@@ -602,6 +602,54 @@ fn a_robot_whose_wheels_stopped_following_stops_and_replans_from_where_it_is() {
     );
 }
 
+/// A robot waiting just south of paper-sim's central obstacle, its goal beyond it, with
+/// robot 3 standing at its goal 0.9 m away: the cooperative plane between them (rotated
+/// for the right-hand rule) closes the way round the obstacle's east side, the way the
+/// go-to-goal seed takes. It takes the west side at once instead of needing a slack
+/// tick after tick (in a `fleet run` such a robot stood for 6 s).
+#[test]
+fn a_robot_whose_way_round_an_obstacle_is_closed_goes_round_the_other_side() {
+    use tubefleet_agent::controller::*;
+    use tubefleet_agent::model::step;
+    let s = scenario("paper-sim");
+    let cfg = tubefleet_agent::node::agent_config(&s, 0.015);
+    let mut me = s.robots[0].clone();
+    me.start = [0.848, 0.720, 0.94];
+    let three = s.robots.iter().find(|r| r.id == 3).expect("robot 3");
+    let mut c = Controller::new(&cfg, &me).unwrap_or_else(|e| panic!("{e}"));
+    let mut x = me.start;
+    let mut left_at = None;
+    let mut arrived = None;
+    for k in 1..45u64 {
+        let theirs = Plan::stationary(k - 1, three.goal, s.horizon);
+        let nb = [Neighbour {
+            id: 3,
+            plan: &theirs,
+            role: NeighbourRole::Cooperative,
+        }];
+        let out = c.step(k, &x, &nb);
+        x = step(&x, &out.u, s.dt, s.integrator);
+        let pair = (x[0] - three.goal[0]).hypot(x[1] - three.goal[1]);
+        assert!(pair >= s.g_min, "tick {k}: {pair:.3} m from robot 3");
+        for o in &s.obstacles {
+            let cl = (x[0] - o.center[0]).hypot(x[1] - o.center[1]) - o.radius;
+            assert!(cl >= s.d_safe, "tick {k}: {cl:.3} m from an obstacle");
+        }
+        if left_at.is_none() && (x[0] - me.start[0]).hypot(x[1] - me.start[1]) > 0.05 {
+            left_at = Some(k);
+        }
+        if (x[0] - me.goal[0]).hypot(x[1] - me.goal[1]) <= s.goal_tolerance {
+            arrived = Some(k);
+            break;
+        }
+    }
+    assert!(
+        left_at.is_some_and(|k| k <= 4),
+        "left its spot at tick {left_at:?}"
+    );
+    assert!(arrived.is_some(), "never arrived; at {x:?}");
+}
+
 /// On-CPU time of this thread [ms] (Linux schedstat; NaN elsewhere): solve times that
 /// do not count the time other processes hold the core on a shared machine.
 fn thread_cpu_ms() -> f64 {
