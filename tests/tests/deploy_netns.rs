@@ -573,7 +573,9 @@ fn netns_fleet_arrives_with_20_percent_packet_loss() {
         loss_percent: Some(20),
         security: Security::Open,
         crash: None,
-        max_s: 40.0,
+        // Fleet arrival took 8.3–27.8 s in 10 runs here (holding the course while a
+        // plan is missing costs time); the limit is for a fleet that does not arrive.
+        max_s: 60.0,
     });
     assert!(
         out.dropped.iter().all(|d| d.is_some_and(|n| n > 0)),
