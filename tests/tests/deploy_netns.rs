@@ -485,6 +485,20 @@ fn assert_arrived_safely(name: &str, out: &Outcome) {
         coverage(out),
         out.dir.display()
     );
+    // The checks above are only as good as the recorder's view: every robot watched
+    // from tick 0 on, never unseen for more than 0.5 s (the truth comes at 50 Hz; the
+    // longest gap here was 63 ms in 12 runs; in a CI run it had 90 of one robot's ~950
+    // samples and the other checks passed).
+    let watched = r["robots"].as_object().is_some_and(|m| {
+        m.values()
+            .all(|v| fnum(&v["first_sample_s"]) <= 0.5 && fnum(&v["max_sample_gap_s"]) <= 0.5)
+    });
+    assert!(
+        watched,
+        "{name}: the recorder lost sight of a robot: {} (logs in {})",
+        coverage(out),
+        out.dir.display()
+    );
 }
 
 /// Per robot: truth samples the recorder got, its first one and the longest gap [s].
