@@ -587,7 +587,7 @@ fn netns_fleet_arrives_with_20_percent_packet_loss() {
         loss_percent: Some(20),
         security: Security::Open,
         crash: None,
-        // Fleet arrival took 8.3–27.8 s in 10 runs here (holding the course while a
+        // Fleet arrival took 8.3–27.8 s in 13 runs here (holding the course while a
         // plan is missing costs time); the limit is for a fleet that does not arrive.
         max_s: 60.0,
     });
