@@ -471,7 +471,7 @@ const SLACK_TOL: f64 = crate::ocp::SLACK_ACCEPT;
 /// How far beyond the tube and the relaxable margin the measured position may be from
 /// the nominal [m], and the heading beyond h_θ [rad], before the tick counts the
 /// tracking as lost (`Controller::tracking_lost`). Networked agents on paper-sim are
-/// within 34 mm and 0.49 rad of their nominal (10 lossy netns runs, 3500 ticks: r_p
+/// within 34 mm and 0.49 rad of their nominal (11 lossy netns runs, 3700 ticks: r_p
 /// 13 mm, margin 15 mm, h_θ 0.18 rad); a gateway that stalled for 2.4 s put one 86 mm and
 /// 1.3 rad off after a tick and 0.4 m off later.
 const TRACKING_SLACK: [f64; 2] = [0.03, 0.6];
