@@ -76,7 +76,9 @@
 //!   older devices are kept but off: a linear right-hand cost term (weight 0) and the
 //!   deadlock escape to a subgoal right of the goal direction (`ESCAPE_TICKS` = 0).
 //!   A plan that has stalled short of the goal is re-seeded with a go-to-goal rollout
-//!   that passes neighbours on their right-hand side.
+//!   that passes neighbours on their right-hand side; when that seed's way round an
+//!   obstacle is closed (the Stage 2 needs a slack), the seed that passes obstacles on
+//!   the other side is tried.
 //! - **Line search**: when the last SQP step's nonlinear rollout violates an exact
 //!   safety constraint, blends of the step with the linearisation point and with the
 //!   fallback plan are tried and checked exactly (`Ocp::sqp`); this removed most
@@ -89,7 +91,9 @@
 //!   stopped before its first step that crosses one of this tick's neighbour rows
 //!   (`brake_before_conflict`: the old plan knows nothing of a neighbour that has just
 //!   died in its way), and applies (19) around it. A non-finite measured state follows the shifted plan
-//!   open loop. Each is a [`TickStatus::Fallback`] with its reason.
+//!   open loop. A measured state far outside the tube around the nominal (the wheels
+//!   did not follow) stops the robot where it is instead (`tracking_lost`). Each is a
+//!   [`TickStatus::Fallback`] with its reason.
 //!
 //! The controller is pure: no I/O, no clock, no threads; callers time the stages.
 
