@@ -3,9 +3,10 @@
 //! (`--version`), and, in a network namespace of its own, drives a (native) gateway
 //! with its loopback simulator over Zenoh for a few ticks.
 //!
-//! The test runs the script as a user would, with `--profile cross-test` (unoptimised,
-//! the cheapest build that runs under qemu: a release cross build of zenoh takes about
-//! 10 minutes on CI's 2 cores); it also prints the stripped sizes.
+//! The test runs the script as a user would, with `--profile cross-test` (unoptimised
+//! but for the solver, clarabel and the agent's crate: the cheapest build that runs in
+//! real time under qemu, where a release cross build of zenoh takes about 10 minutes on
+//! CI's 2 cores); it also prints the stripped sizes.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
