@@ -486,13 +486,23 @@ fn assert_arrived_safely(name: &str, out: &Outcome) {
         out.dir.display()
     );
     // The checks above are only as good as the recorder's view: every robot watched
-    // from tick 0 on, never unseen for more than 0.5 s (the truth comes at 50 Hz; the
-    // longest gap here was 63 ms in 12 runs; in a CI run it had 90 of one robot's ~950
-    // samples and the other checks passed).
-    let watched = r["robots"].as_object().is_some_and(|m| {
-        m.values()
-            .all(|v| fnum(&v["first_sample_s"]) <= 0.5 && fnum(&v["max_sample_gap_s"]) <= 0.5)
-    });
+    // from tick 0 on, never unseen for more than 0.5 s longer than the others (the
+    // truth comes at 50 Hz; the longest gap here was 63 ms in 12 runs; in a CI run the
+    // recorder had 90 of one robot's ~950 samples and the other checks passed). A gap
+    // that every robot shares is the recorder's host, or the whole machine, standing
+    // still (a clean-clone run froze every process here for 2.7 s at once), not a
+    // robot out of sight.
+    let figure = |key: &str| -> Vec<f64> {
+        r["robots"]
+            .as_object()
+            .map(|m| m.values().map(|v| fnum(&v[key])).collect())
+            .unwrap_or_default()
+    };
+    let within = |v: &[f64]| {
+        let least = v.iter().copied().fold(f64::INFINITY, f64::min);
+        !v.is_empty() && v.iter().all(|x| *x <= least + 0.5)
+    };
+    let watched = within(&figure("first_sample_s")) && within(&figure("max_sample_gap_s"));
     assert!(
         watched,
         "{name}: the recorder lost sight of a robot: {} (logs in {})",
