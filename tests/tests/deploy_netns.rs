@@ -50,6 +50,8 @@ struct Outcome {
     intruders: Vec<(String, serde_json::Value)>,
     restarts: Vec<(u32, u32)>,
     dropped: Vec<Option<u64>>,
+    /// Probes (intruders, operator) that did not finish in time.
+    hung: Vec<String>,
 }
 
 fn now_ms() -> u64 {
@@ -432,13 +434,14 @@ fn run_fleet(o: &Opts) -> Outcome {
         dir.join("recorder.log").display()
     );
     let mut intr = Vec::new();
+    let mut hung = Vec::new();
     for (name, out, mut p) in intruders {
         let st = p.wait_timeout(Duration::from_secs(30));
-        assert!(
-            st.is_some_and(|s| s.success()),
-            "{name} did not finish (see its log in {})",
-            dir.display()
-        );
+        if !st.is_some_and(|s| s.success()) {
+            eprintln!("{name} did not finish (see its log in {})", dir.display());
+            hung.push(name);
+            continue;
+        }
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&out).expect("intruder report"))
                 .expect("json");
@@ -463,6 +466,7 @@ fn run_fleet(o: &Opts) -> Outcome {
         intruders: intr,
         restarts,
         dropped,
+        hung,
     }
 }
 
@@ -485,7 +489,17 @@ fn assert_arrived_safely(name: &str, out: &Outcome) {
         coverage(out),
         out.dir.display()
     );
-    // The checks above are only as good as the recorder's view: every robot watched
+    assert!(
+        watched(r),
+        "{name}: the recorder lost sight of a robot: {} (logs in {})",
+        coverage(out),
+        out.dir.display()
+    );
+}
+
+/// Whether the recorder watched every robot (see the comment inside).
+fn watched(r: &serde_json::Value) -> bool {
+    // The safety checks are only as good as the recorder's view: every robot watched
     // from tick 0 on, never unseen for more than 0.5 s longer than the others (the
     // truth comes at 50 Hz; the longest gap here was 63 ms in 12 runs; in a CI run the
     // recorder had 90 of one robot's ~950 samples and the other checks passed). A gap
@@ -502,13 +516,12 @@ fn assert_arrived_safely(name: &str, out: &Outcome) {
         let least = v.iter().copied().fold(f64::INFINITY, f64::min);
         !v.is_empty() && v.iter().all(|x| *x <= least + 0.5)
     };
-    let watched = within(&figure("first_sample_s")) && within(&figure("max_sample_gap_s"));
-    assert!(
-        watched,
-        "{name}: the recorder lost sight of a robot: {} (logs in {})",
-        coverage(out),
-        out.dir.display()
-    );
+    // And to the end: the last samples within 0.5 s of each other.
+    let last = figure("last_sample_s");
+    let latest = last.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    within(&figure("first_sample_s"))
+        && within(&figure("max_sample_gap_s"))
+        && last.iter().all(|x| *x >= latest - 0.5)
 }
 
 /// Per robot: truth samples the recorder got, its first one and the longest gap [s].
@@ -651,10 +664,22 @@ fn netns_mtls_keeps_out_hosts_without_a_fleet_certificate() {
             .as_object()
             .is_some_and(|r| r.values().any(|v| v["samples"].as_u64() == Some(0)))
     };
-    if isolated(&out) {
-        eprintln!("netns-mtls: a robot never joined the TLS mesh; running once more");
+    // The same flake's other faces (a clean-clone run here): the recorder stops
+    // hearing a robot's gateway mid-run (zenoh "Received Data for unknown key_expr":
+    // the sender's key mapping is lost), and a probe's session does not close.
+    if isolated(&out) || !watched(&out.report) || !out.hung.is_empty() {
+        eprintln!(
+            "netns-mtls: a robot never joined the TLS mesh, went out of the recorder's sight, or a probe hung ({:?}); running once more",
+            out.hung
+        );
         out = run_fleet(&opts);
     }
+    assert!(
+        out.hung.is_empty(),
+        "{:?} did not finish (logs in {})",
+        out.hung,
+        out.dir.display()
+    );
     let robots = out.report["robots"].as_object().expect("robots");
     let last = robots
         .keys()

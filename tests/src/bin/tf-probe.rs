@@ -304,6 +304,7 @@ fn evaluate(s: &Scenario, epoch_us: u64, g: &Seen) -> serde_json::Value {
         // Where the recorder was blind to this robot: its first sample after tick 0 and
         // the longest stretch without one.
         let first_s = v.first().map(|(t, _)| (t - epoch_us) as f64 / 1e6);
+        let last_s = v.last().map(|(t, _)| (t - epoch_us) as f64 / 1e6);
         let max_gap_s = v
             .windows(2)
             .map(|w| (w[1].0 - w[0].0) as f64 / 1e6)
@@ -315,6 +316,7 @@ fn evaluate(s: &Scenario, epoch_us: u64, g: &Seen) -> serde_json::Value {
                 "arrival_s": arrival,
                 "samples": v.len(),
                 "first_sample_s": first_s,
+                "last_sample_s": last_s,
                 "max_sample_gap_s": max_gap_s,
                 "final": last.map(|p| [p.x, p.y, p.theta]),
                 "final_distance": last.map(|p| (p.x - r.goal[0]).hypot(p.y - r.goal[1])),
