@@ -506,7 +506,7 @@ fn watched(r: &serde_json::Value) -> bool {
     // that every robot shares is the recorder's host, or the whole machine, standing
     // still (a clean-clone run froze every process here for 2.7 s at once), not a
     // robot out of sight.
-    let figure = |key: &str| -> Vec<f64> {
+    let per_robot = |key: &str| -> Vec<f64> {
         r["robots"]
             .as_object()
             .map(|m| m.values().map(|v| fnum(&v[key])).collect())
@@ -517,10 +517,10 @@ fn watched(r: &serde_json::Value) -> bool {
         !v.is_empty() && v.iter().all(|x| *x <= least + 0.5)
     };
     // And to the end: the last samples within 0.5 s of each other.
-    let last = figure("last_sample_s");
+    let last = per_robot("last_sample_s");
     let latest = last.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    within(&figure("first_sample_s"))
-        && within(&figure("max_sample_gap_s"))
+    within(&per_robot("first_sample_s"))
+        && within(&per_robot("max_sample_gap_s"))
         && last.iter().all(|x| *x >= latest - 0.5)
 }
 
