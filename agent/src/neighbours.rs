@@ -233,6 +233,23 @@ impl NeighbourTable {
             .map(|(id, _)| *id)
     }
 
+    /// How many robots would be late at tick `k` although they were punctual at tick
+    /// `k − 1`: alive, not gone, holding a plan from `k − 2` but none from `k − 1`.
+    /// Their plan is most likely on its way (a retransmission over a lossy link, a
+    /// sender that ticked a little late), and worth a short wait before solving:
+    /// every robot that is late holds this robot's course. Robots silent for longer
+    /// are not waited for. Counts nothing.
+    pub fn awaited(&self, k: u64) -> usize {
+        self.entries
+            .values()
+            .filter(|e| e.alive && e.gone_at.is_none())
+            .filter(|e| {
+                let has = |kk: u64| e.plans.iter().any(|p| p.k == kk);
+                k >= 2 && has(k - 2) && !has(k - 1)
+            })
+            .count()
+    }
+
     /// The neighbours for tick `k`, per the module rules; counts late plans.
     pub fn for_tick(&mut self, k: u64) -> Vec<TickNeighbour> {
         let r = self.rules;
@@ -405,6 +422,37 @@ mod tests {
             r => panic!("{r:?}"),
         }
         assert_eq!(t.counters().late_plans, 1);
+    }
+
+    #[test]
+    fn only_a_plan_that_just_went_missing_is_awaited() {
+        let mut t = table();
+        for id in [2, 3, 4, 5] {
+            t.on_presence(id, true, 0);
+        }
+        // 2: punctual. 3: its k − 1 plan is missing, k − 2 is there. 4: silent for
+        // three ticks. 5: the same as 3 but its token is gone.
+        for k in [7, 8, 9] {
+            t.on_plan(2, &payload("f", 2, k, 0.0)).expect("ok");
+        }
+        for k in [7, 8] {
+            t.on_plan(3, &payload("f", 3, k, 0.0)).expect("ok");
+            t.on_plan(5, &payload("f", 5, k, 0.0)).expect("ok");
+        }
+        t.on_plan(4, &payload("f", 4, 6, 0.0)).expect("ok");
+        t.on_presence(5, false, 9);
+        assert_eq!(t.awaited(10), 1);
+        let before = t.counters();
+        t.on_plan(3, &payload("f", 3, 9, 0.0)).expect("ok");
+        assert_eq!(t.awaited(10), 0);
+        assert_eq!(
+            t.counters().late_plans,
+            before.late_plans,
+            "awaiting counts nothing"
+        );
+        // At tick 0 and 1 nothing can be awaited.
+        assert_eq!(table().awaited(0), 0);
+        assert_eq!(table().awaited(1), 0);
     }
 
     #[test]

@@ -64,6 +64,9 @@ pub struct NodeOptions {
     /// Extra clearance [m] for what a real-time loop adds to the scenario's disturbance
     /// model; see [`realtime_scenario`].
     pub realtime_margin: f64,
+    /// How long past the tick to wait for a neighbour's plan that has just gone missing
+    /// (see [`NeighbourTable::awaited`]) before solving without it [ms]; 0: never wait.
+    pub plan_grace_ms: u64,
 }
 
 /// How many recent solve times predict this tick's (their maximum).
@@ -75,6 +78,15 @@ const COMMAND_HOP_US: u64 = 2_000;
 /// The gateway's default command timeout [s] (`gateway` config `command_timeout`): a
 /// robot whose agent died keeps its last command this long, then stops.
 pub const GATEWAY_TIMEOUT_S: f64 = 0.5;
+
+/// Default [`NodeOptions::plan_grace_ms`]: 40 ms, a fifth of paper-sim's period. A
+/// neighbour whose plan is late makes this robot hold its course (the shifted previous
+/// plan, `FallbackReason::NeighbourLate`), and a plan lost once on a TCP link comes
+/// again about 200 ms after it was sent (Linux's loss probe waits out a delayed ACK
+/// when it is the only segment in flight): just after the next tick has started. The
+/// wait is part of the tick's lateness, which the pose is carried forward over, and
+/// the lead is capped at dt/2.
+pub const DEFAULT_PLAN_GRACE_MS: u64 = 40;
 
 /// Default [`NodeOptions::realtime_margin`]: 15 mm. A real robot (and the loopback
 /// simulator) is not the sampled model the tube is computed for: the wheels follow a
@@ -150,6 +162,25 @@ struct Inbox {
     /// Latest pose, when it arrived, and the sender's stamp.
     odom: Option<(Pose2, u64, u64)>,
     odom_bad: u32,
+}
+
+/// Feeds received plan payloads to the table (our own, echoed by the all-plans
+/// subscription, is skipped) and their latencies to `latency`.
+fn take_plans(
+    table: &mut NeighbourTable,
+    latency: &mut Latencies,
+    own: u32,
+    plans: Vec<(u32, Vec<u8>, u64)>,
+) {
+    for (r, bytes, arrived) in plans {
+        if r == own {
+            continue;
+        }
+        match table.on_plan(r, &bytes) {
+            Ok(stamp) => latency.push(arrived.saturating_sub(stamp)),
+            Err(e) => tracing::debug!(from = r, ?e, "plan payload dropped"),
+        }
+    }
 }
 
 fn compose(start: &State, p: &Pose2) -> State {
@@ -318,14 +349,36 @@ pub async fn run(
         for (r, alive) in presence {
             table.on_presence(r, alive, k);
         }
-        for (r, bytes, arrived) in plans {
-            if r == spec.id {
-                continue; // our own plan, echoed by the all-plans subscription
+        take_plans(&mut table, &mut latency, spec.id, plans);
+        // A neighbour's plan that has just gone missing is likely on its way: wait for
+        // it a little (every late neighbour makes this tick hold its course).
+        let grace_end = tick_time(k) + opts.plan_grace_ms * 1000;
+        let (mut waited, mut stopping) = (false, false);
+        while table.awaited(k) > 0 && now_unix_us() < grace_end {
+            waited = true;
+            tokio::select! {
+                _ = tokio::time::sleep(Duration::from_millis(1)) => {}
+                _ = &mut stop => {
+                    stopping = true;
+                    break;
+                }
             }
-            match table.on_plan(r, &bytes) {
-                Ok(stamp) => latency.push(arrived.saturating_sub(stamp)),
-                Err(e) => tracing::debug!(from = r, ?e, "plan payload dropped"),
-            }
+            let plans = match inbox.lock() {
+                Ok(mut i) => std::mem::take(&mut i.plans),
+                Err(_) => Vec::new(),
+            };
+            take_plans(&mut table, &mut latency, spec.id, plans);
+        }
+        if waited {
+            tracing::debug!(
+                k,
+                waited_ms = now_unix_us().saturating_sub(tick_time(k)) / 1000,
+                still_missing = table.awaited(k),
+                "waited for late plans"
+            );
+        }
+        if stopping {
+            break;
         }
         for bytes in goals {
             match proto::decode::<Goal>(&bytes) {

@@ -10,7 +10,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use tubefleet_agent::node::{self, NodeOptions, OdomFrame, PoseSource, DEFAULT_REALTIME_MARGIN};
+use tubefleet_agent::node::{
+    self, NodeOptions, OdomFrame, PoseSource, DEFAULT_PLAN_GRACE_MS, DEFAULT_REALTIME_MARGIN,
+};
 use tubefleet_agent::scenario::Scenario;
 use tubefleet_agent::zconf::ZenohArgs;
 
@@ -43,6 +45,11 @@ struct Args {
     /// taken off the workspace.
     #[arg(long, default_value_t = DEFAULT_REALTIME_MARGIN)]
     realtime_margin: f64,
+    /// How long past the tick [ms] to wait for a neighbour's plan that has just gone
+    /// missing (a retransmission on a lossy link) before solving without it; while a
+    /// neighbour's plan is missing the robot holds its course. 0: never wait.
+    #[arg(long, default_value_t = DEFAULT_PLAN_GRACE_MS)]
+    plan_grace_ms: u64,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -83,6 +90,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             odom_frame: args.odom_frame,
             pose_source: args.pose_source,
             realtime_margin: args.realtime_margin,
+            plan_grace_ms: args.plan_grace_ms,
         },
     ))?;
     Ok(())
