@@ -72,9 +72,12 @@
 //!   inside the safety argument: each cooperative pair's separating plane is rotated
 //!   counter-clockwise by the same angle φ(d) ≤ 0.7 rad on both sides (see
 //!   `Controller::tilt` for why the pairwise sum still gives the separation and why the
-//!   shifted plans stay feasible), so a blocked pair slides past keeping right. Two
-//!   older devices are kept but off: a linear right-hand cost term (weight 0) and the
-//!   deadlock escape to a subgoal right of the goal direction (`ESCAPE_TICKS` = 0).
+//!   shifted plans stay feasible), so a blocked pair slides past keeping right. A robot
+//!   *wedged* for 1 s (no progress, a neighbour at the coupled separation, and every
+//!   Stage 2 needing a slack: pressed between a neighbour and an obstacle) backs off
+//!   for 3 ticks towards a subgoal 120° right of its goal direction
+//!   (`Controller::deadlock_goal`). A linear right-hand cost term is kept but off
+//!   (weight 0).
 //!   A plan that has stalled short of the goal is re-seeded with a go-to-goal rollout
 //!   that passes neighbours on their right-hand side; when that seed's way round an
 //!   obstacle is closed (the Stage 2 needs a slack), the seed that passes obstacles on
@@ -450,10 +453,15 @@ const PLANE_TILT_MAX: f64 = 0.7;
 /// Escape direction: this angle to the right of the goal direction [rad] (120°: back
 /// off and turn, a wedged robot cannot move sideways).
 const ESCAPE_ANGLE: f64 = 2.0 * std::f64::consts::FRAC_PI_3;
-/// Ticks a deadlock escape lasts (0: off — the tilted separating planes break the
-/// symmetric jams, and in our runs an escape towards the right of the goal direction
-/// repeatedly carried a robot away from its goal once the planes already did).
-const ESCAPE_TICKS: u64 = 0;
+/// Ticks a deadlock escape lasts. The tilted separating planes break the symmetric
+/// jams; an escape on every stall repeatedly carried a robot away from its goal once
+/// the planes already did, so it is only for a robot that is *wedged* (below).
+const ESCAPE_TICKS: u64 = 3;
+/// Solving ticks in a row a robot must be wedged before it escapes (see
+/// `Controller::deadlock_goal`): 1 s at 5 Hz. With 2 ticks, and with the escape on
+/// every stall rather than only on wedged ones, ordinary paper-sim runs escaped too
+/// and got slower (seed 1: mean travel 5.5 → 5.8 s).
+const WEDGED_TICKS: u32 = 5;
 /// Terminal weight P_f = `TERMINAL_WEIGHT`·Q.
 pub const TERMINAL_WEIGHT: f64 = 10.0;
 /// Distance from the goal [m] beyond which a stopped plan counts as stalled.
@@ -507,6 +515,8 @@ pub struct Controller {
     rh_terms: Vec<[f64; 2]>,
     last_distance: Option<f64>,
     blocked_ticks: u32,
+    /// The last Stage 2 solved needed a safety slack or failed (see `deadlock_goal`).
+    last_needed_slack: bool,
     escape_until: u64,
 }
 
@@ -624,6 +634,7 @@ impl Controller {
             rh_terms: vec![[0.0; 2]; c.horizon + 1],
             last_distance: None,
             blocked_ticks: 0,
+            last_needed_slack: false,
             escape_until: 0,
         })
     }
@@ -1030,6 +1041,10 @@ impl Controller {
         } else {
             None
         };
+        self.last_needed_slack = matches!(
+            reason,
+            Some(FallbackReason::SlackActive | FallbackReason::Stage2Failed)
+        );
         if let Some(r) = reason {
             return self.fallback(k, x, r, report, warm_start, coupled);
         }
@@ -1065,12 +1080,19 @@ impl Controller {
     }
 
     /// The goal and terminal radius Stage 2 uses this tick. Normally the goal and γ_k.
-    /// A robot that made less than 5 mm of progress for two ticks while a coupled
-    /// neighbour is within 0.15 m of the coupled separation is in a deadlock (wedged
-    /// against the neighbours' half-planes); for the next `ESCAPE_TICKS` ticks it aims
-    /// at a subgoal 0.4 m away, 120° to the right of the goal direction, with the
-    /// terminal ball relaxed. All robots turn the same way, so a symmetric jam turns
-    /// into a roundabout. The safety rows are unchanged.
+    /// A robot is wedged when, for `WEDGED_TICKS` solving ticks in a row, it made less
+    /// than 5 mm of progress, a coupled neighbour was within 0.15 m of the coupled
+    /// separation, and its Stage 2 needed a safety slack (it cannot even find a plan
+    /// that keeps every row: pressed between a neighbour and an obstacle or another
+    /// neighbour). A wedged robot aims, for the next `ESCAPE_TICKS` ticks, at a subgoal
+    /// 0.4 m away, 120° to the right of the goal direction (back off and turn: with
+    /// v ≥ 0 it cannot move sideways), with the terminal ball relaxed; then the goal
+    /// again. All robots turn the same way, so a symmetric jam turns into a roundabout.
+    /// The safety rows are unchanged. Seen in lock step over 36 % plan loss (seed 85)
+    /// and in a 20 % loss netns run: two robots face to face in the gap between
+    /// paper-sim's obstacles 0 and 1, each against its obstacle, every tick needing a
+    /// slack, for good; the test
+    /// `safety::two_robots_wedged_between_two_obstacles_back_off_and_arrive`.
     fn deadlock_goal(&mut self, k: u64, x: &State, robots: &[[f64; 2]]) -> (State, Option<f64>) {
         let g = self.goal;
         let d = (x[0] - g[0]).hypot(x[1] - g[1]);
@@ -1081,12 +1103,12 @@ impl Controller {
             .last_distance
             .is_some_and(|l| l - d < 0.005 && d > self.cfg.goal_tolerance);
         self.last_distance = Some(d);
-        self.blocked_ticks = if stuck && close {
+        self.blocked_ticks = if stuck && close && self.last_needed_slack {
             self.blocked_ticks + 1
         } else {
             0
         };
-        if self.blocked_ticks >= 2 {
+        if self.blocked_ticks >= WEDGED_TICKS {
             self.escape_until = k + ESCAPE_TICKS;
             self.blocked_ticks = 0;
         }

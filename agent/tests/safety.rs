@@ -650,6 +650,41 @@ fn a_robot_whose_way_round_an_obstacle_is_closed_goes_round_the_other_side() {
     assert!(arrived.is_some(), "never arrived; at {x:?}");
 }
 
+/// Robots 1 and 4 of paper-sim face to face in the gap between obstacles 0 and 1, each
+/// pressed against its obstacle, 0.33 m apart (the state a 20 % loss netns run and lock
+/// step over 36 % plan loss, seed 85, ended in); robots 2 and 3 stand at their goals.
+/// With the agents' margin neither has a plan that keeps every row, tick after tick:
+/// without the wedge escape both stood for the whole 40 s of every seed tried. Now
+/// one backs off and both arrive, safely, within 20 s (seeds 1–5).
+#[test]
+fn two_robots_wedged_between_two_obstacles_back_off_and_arrive() {
+    let mut s = scenario("paper-sim");
+    s.name = "wedge".into();
+    s.duration = 20.0;
+    for r in &mut s.robots {
+        match r.id {
+            1 => r.start = [0.747, 0.999, 2.53],
+            4 => r.start = [0.602, 1.297, -2.39],
+            _ => r.start = r.goal,
+        }
+    }
+    s.validate().unwrap_or_else(|e| panic!("{e}"));
+    let rows = parallel_map(&[1u64, 2, 3, 4, 5], |&seed| {
+        let mut s = s.clone();
+        s.seed = seed;
+        let opts = SimOptions {
+            agent_margin: Some(tubefleet_agent::node::DEFAULT_REALTIME_MARGIN),
+            ..SimOptions::default()
+        };
+        let (_, m) = simulate_with(&s, opts);
+        (
+            m.violations(&s).is_empty() && m.all_reached(),
+            describe(&s, &m),
+        )
+    });
+    assert_all_pass(rows);
+}
+
 /// On-CPU time of this thread [ms] (Linux schedstat; NaN elsewhere): solve times that
 /// do not count the time other processes hold the core on a shared machine.
 fn thread_cpu_ms() -> f64 {
