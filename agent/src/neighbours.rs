@@ -240,12 +240,15 @@ impl NeighbourTable {
     /// every robot that is late holds this robot's course. Robots silent for longer
     /// are not waited for. Counts nothing.
     pub fn awaited(&self, k: u64) -> usize {
+        if k < 2 {
+            return 0;
+        }
         self.entries
             .values()
             .filter(|e| e.alive && e.gone_at.is_none())
             .filter(|e| {
                 let has = |kk: u64| e.plans.iter().any(|p| p.k == kk);
-                k >= 2 && has(k - 2) && !has(k - 1)
+                has(k - 2) && !has(k - 1)
             })
             .count()
     }

@@ -354,7 +354,7 @@ pub async fn run(
         // it a little (every late neighbour makes this tick hold its course).
         let grace_end = tick_time(k) + opts.plan_grace_ms * 1000;
         let (mut waited, mut stopping) = (false, false);
-        while table.awaited(k) > 0 && now_unix_us() < grace_end {
+        while now_unix_us() < grace_end && table.awaited(k) > 0 {
             waited = true;
             tokio::select! {
                 _ = tokio::time::sleep(Duration::from_millis(1)) => {}

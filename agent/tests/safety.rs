@@ -254,17 +254,24 @@ fn seed_family(duration: Option<f64>) -> Vec<(bool, String)> {
 /// Seeds `first..first + 20` of paper-sim, as [`seed_family`], with `loss` of the plans
 /// lost on the way (see `SimOptions::plan_loss`).
 fn seed_range(first: u64, duration: Option<f64>, loss: f64) -> Vec<(bool, String)> {
+    let mut s = scenario("paper-sim");
+    if let Some(d) = duration {
+        s.duration = d;
+    }
     let seeds: Vec<u64> = (first..first + 20).collect();
-    parallel_map(&seeds, |&seed| {
-        let mut s = scenario("paper-sim");
+    let opts = SimOptions {
+        plan_loss: loss,
+        ..SimOptions::default()
+    };
+    run_seeds(&s, &seeds, opts)
+}
+
+/// `s` with each of `seeds`, in parallel: whether the run was safe and every robot
+/// arrived, and its line.
+fn run_seeds(s: &Scenario, seeds: &[u64], opts: SimOptions) -> Vec<(bool, String)> {
+    parallel_map(seeds, |&seed| {
+        let mut s = s.clone();
         s.seed = seed;
-        if let Some(d) = duration {
-            s.duration = d;
-        }
-        let opts = SimOptions {
-            plan_loss: loss,
-            ..SimOptions::default()
-        };
         let (_, m) = simulate_with(&s, opts);
         (
             m.violations(&s).is_empty() && m.all_reached(),
@@ -669,20 +676,11 @@ fn two_robots_wedged_between_two_obstacles_back_off_and_arrive() {
         }
     }
     s.validate().unwrap_or_else(|e| panic!("{e}"));
-    let rows = parallel_map(&[1u64, 2, 3, 4, 5], |&seed| {
-        let mut s = s.clone();
-        s.seed = seed;
-        let opts = SimOptions {
-            agent_margin: Some(tubefleet_agent::node::DEFAULT_REALTIME_MARGIN),
-            ..SimOptions::default()
-        };
-        let (_, m) = simulate_with(&s, opts);
-        (
-            m.violations(&s).is_empty() && m.all_reached(),
-            describe(&s, &m),
-        )
-    });
-    assert_all_pass(rows);
+    let opts = SimOptions {
+        agent_margin: Some(tubefleet_agent::node::DEFAULT_REALTIME_MARGIN),
+        ..SimOptions::default()
+    };
+    assert_all_pass(run_seeds(&s, &[1, 2, 3, 4, 5], opts));
 }
 
 /// On-CPU time of this thread [ms] (Linux schedstat; NaN elsewhere): solve times that
