@@ -462,6 +462,12 @@ const ESCAPE_TICKS: u64 = 3;
 /// every stall rather than only on wedged ones, ordinary paper-sim runs escaped too
 /// and got slower (seed 1: mean travel 5.5 → 5.8 s).
 const WEDGED_TICKS: u32 = 5;
+/// Solving ticks in a row a robot may make no progress beside a neighbour, its plans
+/// solved but standing, before it escapes all the same: 2 s at 5 Hz. A robot west of
+/// paper-sim's robot 4 parked on its goal stood so for good (a lossy netns run; in
+/// lock step from that state 3 of 10 seeds arrived in 40 s at 36 % plan loss, 10 of 10
+/// with this). In seeds 1–80 of paper-sim it never fires.
+const STALLED_TICKS: u32 = 10;
 /// Terminal weight P_f = `TERMINAL_WEIGHT`·Q.
 pub const TERMINAL_WEIGHT: f64 = 10.0;
 /// Distance from the goal [m] beyond which a stopped plan counts as stalled.
@@ -515,6 +521,8 @@ pub struct Controller {
     rh_terms: Vec<[f64; 2]>,
     last_distance: Option<f64>,
     blocked_ticks: u32,
+    /// Solving ticks in a row stuck beside a neighbour, wedged or not.
+    stalled_ticks: u32,
     /// The last Stage 2 solved needed a safety slack or failed (see `deadlock_goal`).
     last_needed_slack: bool,
     escape_until: u64,
@@ -634,6 +642,7 @@ impl Controller {
             rh_terms: vec![[0.0; 2]; c.horizon + 1],
             last_distance: None,
             blocked_ticks: 0,
+            stalled_ticks: 0,
             last_needed_slack: false,
             escape_until: 0,
         })
@@ -1084,7 +1093,8 @@ impl Controller {
     /// than 5 mm of progress, a coupled neighbour was within 0.15 m of the coupled
     /// separation, and its Stage 2 needed a safety slack (it cannot even find a plan
     /// that keeps every row: pressed between a neighbour and an obstacle or another
-    /// neighbour). A wedged robot aims, for the next `ESCAPE_TICKS` ticks, at a subgoal
+    /// neighbour); so is one stuck beside a neighbour for `STALLED_TICKS` solving ticks
+    /// whatever its plans. A wedged robot aims, for the next `ESCAPE_TICKS` ticks, at a subgoal
     /// 0.4 m away, 120° to the right of the goal direction (back off and turn: with
     /// v ≥ 0 it cannot move sideways), with the terminal ball relaxed; then the goal
     /// again. All robots turn the same way, so a symmetric jam turns into a roundabout.
@@ -1108,9 +1118,15 @@ impl Controller {
         } else {
             0
         };
-        if self.blocked_ticks >= WEDGED_TICKS {
+        self.stalled_ticks = if stuck && close {
+            self.stalled_ticks + 1
+        } else {
+            0
+        };
+        if self.blocked_ticks >= WEDGED_TICKS || self.stalled_ticks >= STALLED_TICKS {
             self.escape_until = k + ESCAPE_TICKS;
             self.blocked_ticks = 0;
+            self.stalled_ticks = 0;
         }
         if k < self.escape_until && d > 1e-9 {
             let (ux, uy) = ((g[0] - x[0]) / d, (g[1] - x[1]) / d);

@@ -683,6 +683,31 @@ fn two_robots_wedged_between_two_obstacles_back_off_and_arrive() {
     assert_all_pass(run_seeds(&s, &[1, 2, 3, 4, 5], opts));
 }
 
+/// Robot 3 of paper-sim west of robot 4, which stands on its goal right in robot 3's
+/// way; robots 1 and 2 on their goals; 36 % of the plans lost (the state a 20 % loss
+/// netns run ended in). Robot 3's plans solved but stood, tick after tick: without
+/// the stall escape seeds 1 and 4 never arrived in 40 s. Now every seed arrives.
+#[test]
+fn a_robot_stalled_beside_a_robot_parked_on_its_goal_gets_round_it_over_a_lossy_link() {
+    let mut s = scenario("paper-sim");
+    s.name = "stall".into();
+    s.duration = 40.0;
+    for r in &mut s.robots {
+        r.start = if r.id == 3 {
+            [0.125, 0.816, -0.67]
+        } else {
+            r.goal
+        };
+    }
+    s.validate().unwrap_or_else(|e| panic!("{e}"));
+    let opts = SimOptions {
+        plan_loss: 0.36,
+        agent_margin: Some(tubefleet_agent::node::DEFAULT_REALTIME_MARGIN),
+        ..SimOptions::default()
+    };
+    assert_all_pass(run_seeds(&s, &[1, 2, 3, 4, 5], opts));
+}
+
 /// On-CPU time of this thread [ms] (Linux schedstat; NaN elsewhere): solve times that
 /// do not count the time other processes hold the core on a shared machine.
 fn thread_cpu_ms() -> f64 {
