@@ -8,7 +8,10 @@
 //! `encode` produces (an over-long varint), and never panics. Wire order is the
 //! protocol: fields and variants are only ever appended, and the golden vectors in the
 //! tests pin the bytes (`tests/wire.rs` for this version, `tests/upgrade.rs` for the
-//! previous one). Property tests (`tests/decode_props.rs`) and a cargo-fuzz target
+//! previous one). Two fields of version 2 are optional trailing fields, absent when they
+//! hold their default so that the bytes of every message without them stay as they were:
+//! [`Status::estop`] and the lateral velocity [`OmniCmd::vy`] of a `cmd` payload
+//! (`tests/status_estop.rs`, `tests/cmd_vy.rs`). Property tests (`tests/decode_props.rs`) and a cargo-fuzz target
 //! (`fuzz/`) check that no input makes decode panic and that whatever decodes re-encodes
 //! to the same bytes.
 //!
@@ -64,7 +67,7 @@ mod v1;
 use alloc::vec::Vec;
 use serde::{de::DeserializeOwned, Serialize};
 
-pub use messages::{fleet_tag, Cmd, Counters, Goal, Odom, Pose2, Status, Truth};
+pub use messages::{fleet_tag, Cmd, Counters, Goal, Odom, OmniCmd, Pose2, Status, Truth};
 pub use plan::{PlanError, PlanMsg, PLAN_HEADING_STEP, PLAN_POSITION_STEP};
 pub use safety::{
     Estop, EstopAction, EstopInput, EstopLatch, EstopOutcome, FaultClass, MotorFault,
@@ -104,8 +107,9 @@ pub trait Message: Serialize + DeserializeOwned {
     }
 
     /// Appends the body to `out` (after the two header bytes). The default is postcard of
-    /// the value; a message with an optional trailing field ([`Status::estop`]) overrides
-    /// it, and its [`Message::decode_body`] reads the same layout.
+    /// the value; a message with an optional trailing field ([`Status::estop`],
+    /// [`OmniCmd::vy`]) overrides it, and its [`Message::decode_body`] reads the same
+    /// layout.
     fn encode_body(&self, out: &mut Vec<u8>) {
         append_body(self, out);
     }

@@ -1,4 +1,4 @@
-//! Messages other than plans: agent → gateway (`Cmd`), gateway → agent (`Odom`),
+//! Messages other than plans: agent → gateway (`Cmd`, `OmniCmd`), gateway → agent (`Odom`),
 //! simulator → recorder (`Truth`), operator → agent (`Goal`), agent → anyone (`Status`).
 
 use alloc::vec::Vec;
@@ -17,7 +17,12 @@ pub struct Pose2 {
     pub theta: f64,
 }
 
-/// Body velocity command, agent → gateway.
+/// Body velocity command, agent → gateway: the unicycle view of the `cmd` payload.
+///
+/// Decoding a `cmd` payload that carries a lateral velocity (see [`OmniCmd`]) as `Cmd`
+/// fails with [`DecodeError::TrailingBytes`], as in builds from before that field: a
+/// decoder that cannot move sideways refuses the command rather than drive without its
+/// lateral part.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Cmd {
     /// Robot the command is for.
@@ -26,13 +31,88 @@ pub struct Cmd {
     pub seq: u32,
     /// Sender's clock, µs since the UNIX epoch.
     pub stamp_us: u64,
-    /// Linear velocity [m/s].
+    /// Linear velocity [m/s]: forward, along the body x axis.
     pub v: f64,
     /// Angular velocity [rad/s].
     pub omega: f64,
 }
 impl Message for Cmd {
     const KIND: u8 = 1;
+}
+
+/// Body velocity command with a lateral component, agent → gateway, for robots that can
+/// move sideways (three-wheel omnidirectional): the same `cmd` payload as [`Cmd`] (same
+/// key, same kind byte) plus an optional trailing `vy`.
+///
+/// `vy` is an optional trailing field of protocol version 2, outside postcard's derive
+/// (as [`Status::estop`]): when it is non-zero the body of a [`Cmd`] is followed by `vy`
+/// as a little-endian `f64` (8 bytes); when it is zero (either sign) nothing follows, so a
+/// command without a lateral part has exactly the bytes of the [`Cmd`] it contains, golden
+/// bytes unchanged and no version bump. A tail of 8 bytes that spells zero is refused as
+/// [`DecodeError::NonCanonical`] (zero is spelled by absence), a shorter one as
+/// [`DecodeError::Malformed`], a longer one as [`DecodeError::TrailingBytes`]. A
+/// version-1 payload has no such field (decodes with `vy = 0`, refuses a tail).
+///
+/// Who reads what: a build from before the field, or any decoder of [`Cmd`], refuses a
+/// command with `vy ≠ 0` as trailing bytes (a differential-drive gateway stops on its
+/// command timeout rather than drive a different motion); `OmniCmd` reads every `cmd`
+/// payload, a unicycle command as `vy = 0`.
+///
+/// ```
+/// use tubefleet_proto::{decode, encode, Cmd, OmniCmd};
+/// let cmd = Cmd { robot: 3, seq: 7, stamp_us: 1_000, v: 0.25, omega: -0.5 };
+/// let sideways = OmniCmd { cmd, vy: 0.1 };
+/// let bytes = encode(&sideways);
+/// assert_eq!(bytes[..bytes.len() - 8], encode(&cmd)[..]);
+/// assert_eq!(decode::<OmniCmd>(&bytes)?, sideways);
+/// assert!(decode::<Cmd>(&bytes).is_err());
+/// assert_eq!(decode::<OmniCmd>(&encode(&cmd))?, OmniCmd::from(cmd));
+/// # Ok::<(), tubefleet_proto::DecodeError>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OmniCmd {
+    /// Robot, sequence, stamp, forward velocity `v` (body x) and angular velocity.
+    pub cmd: Cmd,
+    /// Lateral velocity [m/s], along the body y axis (left of forward positive).
+    #[serde(skip)]
+    pub vy: f64,
+}
+impl From<Cmd> for OmniCmd {
+    /// A unicycle command: no lateral velocity.
+    fn from(cmd: Cmd) -> Self {
+        Self { cmd, vy: 0.0 }
+    }
+}
+impl Message for OmniCmd {
+    const KIND: u8 = Cmd::KIND;
+
+    fn decode_body(version: u8, body: &[u8]) -> Result<Self, DecodeError> {
+        if version == 1 {
+            return crate::body::<Cmd>(body).map(Self::from);
+        }
+        let (cmd, rest) = crate::body_prefix::<Cmd>(body)?;
+        let vy = match rest {
+            [] => 0.0,
+            [b0, b1, b2, b3, b4, b5, b6, b7] => {
+                let vy = f64::from_le_bytes([*b0, *b1, *b2, *b3, *b4, *b5, *b6, *b7]);
+                // Zero is spelled by absence only: one message, one encoding.
+                if vy == 0.0 {
+                    return Err(DecodeError::NonCanonical);
+                }
+                vy
+            }
+            r if r.len() < 8 => return Err(DecodeError::Malformed),
+            _ => return Err(DecodeError::TrailingBytes),
+        };
+        Ok(Self { cmd, vy })
+    }
+
+    fn encode_body(&self, out: &mut Vec<u8>) {
+        crate::append_body(&self.cmd, out);
+        if self.vy != 0.0 {
+            out.extend_from_slice(&self.vy.to_le_bytes());
+        }
+    }
 }
 
 /// Odometry, gateway → agent.
@@ -46,7 +126,9 @@ pub struct Odom {
     pub stamp_us: u64,
     /// Integrated pose in the odometry frame (the robot's start pose at power-up).
     pub pose: Pose2,
-    /// Measured linear velocity [m/s].
+    /// Measured linear velocity [m/s], forward (body x). A gateway of a robot that moves
+    /// sideways reports its body-x velocity here; its lateral velocity is not reported
+    /// (the pose carries the motion).
     pub v: f64,
     /// Measured angular velocity [rad/s].
     pub omega: f64,

@@ -15,8 +15,8 @@ mod oracle;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 use tubefleet_proto::{
-    decode, decode_versioned, encode, Cmd, Counters, DecodeError, Goal, Odom, PlanMsg, Pose2,
-    Status, Truth, PROTOCOL_VERSION,
+    decode, decode_versioned, encode, Cmd, Counters, DecodeError, Goal, Odom, OmniCmd, PlanMsg,
+    Pose2, Status, Truth, PROTOCOL_VERSION,
 };
 
 fn env<T: std::str::FromStr>(name: &str) -> Option<T> {
@@ -36,6 +36,7 @@ fn config(cases: u32) -> Config {
 #[derive(Debug, Clone)]
 enum AnyMsg {
     Cmd(Cmd),
+    OmniCmd(OmniCmd),
     Odom(Odom),
     Truth(Truth),
     Goal(Goal),
@@ -47,6 +48,7 @@ impl AnyMsg {
     fn encode(&self) -> Vec<u8> {
         match self {
             Self::Cmd(m) => encode(m),
+            Self::OmniCmd(m) => encode(m),
             Self::Odom(m) => encode(m),
             Self::Truth(m) => encode(m),
             Self::Goal(m) => encode(m),
@@ -60,6 +62,7 @@ impl AnyMsg {
     fn decode_debug(&self, bytes: &[u8]) -> Result<String, DecodeError> {
         Ok(match self {
             Self::Cmd(_) => format!("{:?}", Self::Cmd(decode(bytes)?)),
+            Self::OmniCmd(_) => format!("{:?}", Self::OmniCmd(decode(bytes)?)),
             Self::Odom(_) => format!("{:?}", Self::Odom(decode(bytes)?)),
             Self::Truth(_) => format!("{:?}", Self::Truth(decode(bytes)?)),
             Self::Goal(_) => format!("{:?}", Self::Goal(decode(bytes)?)),
@@ -174,6 +177,22 @@ fn any_msg() -> impl Strategy<Value = AnyMsg> {
             })
         ),
         (
+            (any::<u32>(), any::<u32>(), any::<u64>(), float(), float()),
+            prop_oneof![Just(0.0), float()],
+        )
+            .prop_map(|((robot, seq, stamp_us, v, omega), vy)| {
+                AnyMsg::OmniCmd(OmniCmd {
+                    cmd: Cmd {
+                        robot,
+                        seq,
+                        stamp_us,
+                        v,
+                        omega,
+                    },
+                    vy,
+                })
+            }),
+        (
             any::<u32>(),
             any::<u32>(),
             any::<u64>(),
@@ -262,6 +281,16 @@ proptest! {
                 return Ok(());
             }
         }
+        // Likewise a command cut by its whole lateral velocity is the unicycle command.
+        if let AnyMsg::OmniCmd(c) = &m {
+            if c.vy != 0.0 && n == bytes.len() - 8 {
+                prop_assert_eq!(
+                    format!("{:?}", decode::<OmniCmd>(&bytes[..n])),
+                    format!("{:?}", Ok::<_, DecodeError>(OmniCmd { vy: 0.0, ..*c }))
+                );
+                return Ok(());
+            }
+        }
         let want = if n < 2 { DecodeError::TooShort } else { DecodeError::Malformed };
         prop_assert_eq!(m.decode_debug(&bytes[..n]), Err(want));
         oracle::check_payload(&bytes[..n]);
@@ -283,6 +312,20 @@ proptest! {
             }
             (AnyMsg::Status(s), [0]) if !s.estop => DecodeError::NonCanonical,
             (AnyMsg::Status(s), [_]) if !s.estop => DecodeError::Malformed,
+            // A command without a lateral velocity has room for one (`OmniCmd::vy`):
+            // eight more bytes are that field, zero (refused: spelled by absence) or not.
+            (AnyMsg::OmniCmd(c), tail) if c.vy == 0.0 && tail.len() == 8 => {
+                let vy = f64::from_le_bytes(tail.try_into().unwrap());
+                if vy != 0.0 {
+                    prop_assert_eq!(
+                        format!("{:?}", decode::<OmniCmd>(&bytes)),
+                        format!("{:?}", Ok::<_, DecodeError>(OmniCmd { vy, ..*c }))
+                    );
+                    return Ok(());
+                }
+                DecodeError::NonCanonical
+            }
+            (AnyMsg::OmniCmd(c), tail) if c.vy == 0.0 && tail.len() < 8 => DecodeError::Malformed,
             _ => DecodeError::TrailingBytes,
         };
         prop_assert_eq!(m.decode_debug(&bytes), Err(want));

@@ -9,12 +9,15 @@
 //! - past a valid header, a body that does not decode is `Malformed`, `TrailingBytes` or
 //!   `NonCanonical`;
 //! - a body that decodes re-encodes to exactly the input: at the current version with
-//!   `encode`, and at the older version by the layout that version had.
+//!   `encode`, and at the older version by the layout that version had;
+//! - the two readers of a `cmd` payload agree: whatever decodes as `Cmd` decodes as
+//!   `OmniCmd` with `vy = 0`, and a payload only `OmniCmd` reads has `vy ≠ 0` and is
+//!   trailing bytes to `Cmd`.
 #![allow(dead_code)] // each including crate uses part of it
 
 use tubefleet_proto::{
-    decode_versioned, encode, Cmd, DecodeError, Goal, Message, Odom, PlanMsg, Status, Truth,
-    OLDEST_PROTOCOL_VERSION, PROTOCOL_VERSION,
+    decode_versioned, encode, Cmd, DecodeError, Goal, Message, Odom, OmniCmd, PlanMsg, Status,
+    Truth, OLDEST_PROTOCOL_VERSION, PROTOCOL_VERSION,
 };
 
 // The older-version re-encoders below spell out the 1 → 2 change; a version bump has to
@@ -35,7 +38,33 @@ pub fn check_payload(bytes: &[u8]) -> Option<(u8, u8)> {
     let mut ok = outcomes.into_iter().flatten();
     let first = ok.next();
     assert!(ok.next().is_none(), "one payload decoded as two kinds");
-    first
+    let omni = check_omni_cmd(bytes);
+    first.or(omni)
+}
+
+/// `OmniCmd` shares `Cmd`'s kind: it reads what `Cmd` reads (with `vy = 0`) and, beyond
+/// that, only a command with a non-zero lateral velocity, which `Cmd` refuses as trailing
+/// bytes. Messages are compared printed, so NaN speeds compare too.
+fn check_omni_cmd(bytes: &[u8]) -> Option<(u8, u8)> {
+    let outcome = check_as::<OmniCmd>(bytes, same_body_v1);
+    match (
+        decode_versioned::<Cmd>(bytes),
+        decode_versioned::<OmniCmd>(bytes),
+    ) {
+        (Ok(c), Ok(o)) => {
+            assert_eq!(
+                format!("{:?}", (OmniCmd::from(c.msg), c.version)),
+                format!("{:?}", (o.msg, o.version))
+            );
+        }
+        (Err(e), Ok(o)) => {
+            assert_eq!(e, DecodeError::TrailingBytes, "{o:?}");
+            assert!(o.msg.vy != 0.0 && o.version == PROTOCOL_VERSION, "{o:?}");
+        }
+        (Ok(c), Err(e)) => panic!("{c:?} decodes as Cmd but not as OmniCmd: {e:?}"),
+        (Err(_), Err(_)) => {}
+    }
+    outcome
 }
 
 /// The error the header alone decides for a decode as kind `kind`, if any.
