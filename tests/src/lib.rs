@@ -183,3 +183,29 @@ pub fn tmp_scratch(name: &str) -> PathBuf {
     let _ = std::fs::create_dir_all(&d);
     d
 }
+
+/// The Python that imports `module` (`$TUBEFLEET_PYTHON`, else the venv `.ci/run` makes,
+/// `/opt/tf-venv/bin/python3`), or None, with the reason printed, when a test that needs it
+/// is to be skipped. Under `CI` a missing module fails instead: CI must install `package`.
+pub fn python_with(module: &str, package: &str) -> Option<PathBuf> {
+    let py = std::env::var_os("TUBEFLEET_PYTHON")
+        .map_or_else(|| PathBuf::from("/opt/tf-venv/bin/python3"), PathBuf::from);
+    let why = match std::process::Command::new(&py)
+        .args(["-c", &format!("import {module}")])
+        .output()
+    {
+        Ok(o) if o.status.success() => return Some(py),
+        Ok(o) => format!(
+            "{} cannot import {module}: {}",
+            py.display(),
+            String::from_utf8_lossy(&o.stderr).trim()
+        ),
+        Err(e) => format!("cannot run {}: {e}", py.display()),
+    };
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{why}; CI must install {package} (see .ci/run)"
+    );
+    eprintln!("SKIPPED: {why} (/opt/tf-venv/bin/pip install {package}, or set TUBEFLEET_PYTHON)");
+    None
+}

@@ -116,6 +116,19 @@ fn the_paper_scenario_arrives_over_zenoh_with_every_check_on_true_states() {
         "run.mcap is not a finished MCAP file ({} bytes)",
         mcap.len()
     );
+    // ... and the Stage-2 plans the recorder received, read by the Python `mcap` package.
+    if let Some(py) = tubefleet_tests::python_with("mcap", "mcap") {
+        let check = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/mcap_run_plans.py");
+        let o = std::process::Command::new(py)
+            .arg(check)
+            .arg(&out)
+            .arg(&scenario)
+            .output()
+            .expect("run mcap_run_plans.py");
+        let said = String::from_utf8_lossy(&o.stdout);
+        eprintln!("{said}{}", String::from_utf8_lossy(&o.stderr));
+        assert!(o.status.success(), "run.mcap plans: {said}");
+    }
     assert_no_children_left(&pids);
 }
 
@@ -243,8 +256,38 @@ fn a_goal_changed_during_a_run_is_reached() {
     let rt = tokio::runtime::Runtime::new().expect("runtime");
     rt.block_on(async {
         let s = zenoh::open(zenoh_peer_of(&endpoint)).await.expect("zenoh");
+        // A second into the run: three goals that are not finite (NaN x, infinite y,
+        // NaN heading), each refused and counted as malformed; the robot keeps driving.
+        tokio::time::sleep(Duration::from_millis(5600 + 1000)).await;
+        for (i, pose) in [
+            Pose2 {
+                x: f64::NAN,
+                ..new_goal
+            },
+            Pose2 {
+                y: f64::INFINITY,
+                ..new_goal
+            },
+            Pose2 {
+                theta: f64::NAN,
+                ..new_goal
+            },
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let bad = Goal {
+                fleet: fleet_tag("paper-sim"),
+                robot: 4,
+                seq: 100 + i as u32,
+                pose,
+            };
+            s.put(keys::goal("paper-sim", 4), proto::encode(&bad))
+                .await
+                .expect("put");
+        }
         // Two seconds into the run; sent a few times, taken once (same seq).
-        tokio::time::sleep(Duration::from_millis(5600 + 2000)).await;
+        tokio::time::sleep(Duration::from_millis(1000)).await;
         let g = Goal {
             fleet: fleet_tag("paper-sim"),
             robot: 4,
@@ -289,8 +332,15 @@ fn a_goal_changed_during_a_run_is_reached() {
         .expect("counters")
         .iter()
         .find(|c| c[0].as_u64() == Some(4))
-        .map(|c| c[1]["goals_taken"].as_u64().unwrap_or(0));
-    assert_eq!(taken, Some(1), "the goal is taken once");
+        .map(|c| {
+            let n = |k: &str| c[1][k].as_u64().unwrap_or(u64::MAX);
+            (n("goals_taken"), n("malformed"))
+        });
+    assert_eq!(
+        taken,
+        Some((1, 3)),
+        "(goals taken, malformed): the goal once, the three non-finite ones refused"
+    );
     assert_no_children_left(&pids);
 }
 

@@ -22,26 +22,7 @@ const CLIENT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/foxglove_client
 
 /// The Python with `websockets`, or None when the test is to be skipped (never under CI).
 fn client_python() -> Option<PathBuf> {
-    let py = std::env::var_os("TUBEFLEET_PYTHON")
-        .map_or_else(|| PathBuf::from("/opt/tf-venv/bin/python3"), PathBuf::from);
-    let why = match Command::new(&py)
-        .args(["-c", "import websockets.sync.client"])
-        .output()
-    {
-        Ok(o) if o.status.success() => return Some(py),
-        Ok(o) => format!(
-            "{} cannot import websockets: {}",
-            py.display(),
-            String::from_utf8_lossy(&o.stderr).trim()
-        ),
-        Err(e) => format!("cannot run {}: {e}", py.display()),
-    };
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "{why}; CI must install it (see .ci/run)"
-    );
-    eprintln!("SKIPPED: {why} (/opt/tf-venv/bin/pip install websockets, or set TUBEFLEET_PYTHON)");
-    None
+    tubefleet_tests::python_with("websockets.sync.client", "websockets")
 }
 
 /// Runs the client against `url` and returns its report.
