@@ -13,14 +13,29 @@
 //! | 0x05 | fw → gw   | Heartbeat     | version u8 · 0 0 0 · uptime_ms u32                           |
 //! | 0x06 | gw → fw   | Heartbeat     | version u8 · 0 0 0 · uptime_ms u32                           |
 //! | 0x07 | gw → fw   | ClearFaults   | (empty)                                                      |
+//! | 0x08 | gw → fw   | Command3      | seq u16 · w0 i16 · w1 i16 · w2 i16 (wheel speed, 10 mrad/s units) |
+//! | 0x09 | fw → gw   | EncoderCounts3 | w2 i32 · 0 u32 (wheel 2; wheels 0 and 1 in EncoderCounts)   |
 //!
 //! An encoder report does not fit in 8 bytes, so it is two frames: the stamp, then the
 //! counts (the stamp's lower id also sends it first). [`FirmwareDecoder`] pairs them; counts
 //! without a preceding stamp are dropped and counted. Speeds are quantised to 1 mrad/s and
 //! saturate at ±8388.607 rad/s.
+//!
+//! **Three wheels** (omnidirectional robots; ids 0x08 and 0x09, appended after the
+//! two-wheel ones). A three-wheel command must fit one frame, so that a command is applied
+//! whole or not at all: the sequence number and three 16-bit speeds in units of
+//! 10 mrad/s, saturating at ±327.67 rad/s (≈ 3100 rpm at the wheel; 0.3 mm/s of rim speed
+//! on a 30 mm wheel per unit). A three-wheel encoder report is three frames: the stamp
+//! (0x02) and counts (0x03, wheels 0 and 1) of the two-wheel report, then EncoderCounts3
+//! (0x09) with wheel 2; a decoder made with [`FirmwareDecoder::three_wheels`] pairs the
+//! three and drops (and counts) counts that arrive without what must precede them. A
+//! two-wheel decoder ignores 0x09, and firmware built before 0x08 ignores it too, so its
+//! watchdog stops the wheels.
 
-use crate::firmware_to_gateway::{EncoderReport, Faults, FirmwareState, FirmwareToGateway, Status};
-use crate::gateway_to_firmware::{GatewayToFirmware, Heartbeat, WheelCommand};
+use crate::firmware_to_gateway::{
+    EncoderReport, EncoderReport3, Faults, FirmwareState, FirmwareToGateway, Status,
+};
+use crate::gateway_to_firmware::{GatewayToFirmware, Heartbeat, WheelCommand, WheelCommand3};
 use crate::PROTOCOL_VERSION;
 
 /// A classic CAN data frame with a standard (11-bit) identifier.
@@ -75,7 +90,13 @@ pub enum CanError {
     Version,
     /// Encoder counts without a stamp before them.
     Orphan,
+    /// The output holds fewer frames than the message needs ([`MAX_FRAMES`] always
+    /// suffices).
+    BufferTooSmall,
 }
+
+/// Most frames one message takes (a three-wheel encoder report).
+pub const MAX_FRAMES: usize = 3;
 
 /// Message ids (low 5 bits of the identifier).
 pub mod msg_id {
@@ -93,6 +114,10 @@ pub mod msg_id {
     pub const GW_HEARTBEAT: u8 = 0x06;
     /// gw → fw clear faults.
     pub const CLEAR_FAULTS: u8 = 0x07;
+    /// gw → fw three-wheel command.
+    pub const COMMAND3: u8 = 0x08;
+    /// fw → gw encoder count of wheel 2 (three-wheel report).
+    pub const ENCODER_COUNTS3: u8 = 0x09;
 }
 
 /// `node << 5 | cmd`.
@@ -127,6 +152,23 @@ fn speed_to_i24(x: f32) -> [u8; 3] {
 fn i24_to_speed(b: [u8; 3]) -> f32 {
     let ext = if b[2] & 0x80 != 0 { 0xFF } else { 0 };
     i32::from_le_bytes([b[0], b[1], b[2], ext]) as f32 / SPEED_SCALE
+}
+
+const SPEED3_SCALE: f32 = 100.0;
+
+fn speed_to_i16(x: f32) -> [u8; 2] {
+    let q = if x.is_finite() {
+        let s = x * SPEED3_SCALE;
+        let r = if s >= 0.0 { s + 0.5 } else { s - 0.5 };
+        (r as i32).clamp(-i32::from(i16::MAX), i32::from(i16::MAX)) as i16
+    } else {
+        0
+    };
+    q.to_le_bytes()
+}
+
+fn i16_to_speed(b: [u8; 2]) -> f32 {
+    f32::from(i16::from_le_bytes(b)) / SPEED3_SCALE
 }
 
 fn heartbeat_bytes(h: &Heartbeat) -> [u8; 8] {
@@ -169,6 +211,14 @@ pub fn encode_to_firmware(node: u8, msg: &GatewayToFirmware) -> Result<CanFrame,
             len: 0,
             data: [0; 8],
         },
+        GatewayToFirmware::Command3(c) => {
+            let s = c.seq.to_le_bytes();
+            let [a, b, d] = c.wheels.map(speed_to_i16);
+            CanFrame::full(
+                can_id(node, msg_id::COMMAND3)?,
+                [s[0], s[1], a[0], a[1], b[0], b[1], d[0], d[1]],
+            )
+        }
     })
 }
 
@@ -201,19 +251,42 @@ pub fn decode_to_firmware(node: u8, f: &CanFrame) -> Result<Option<GatewayToFirm
             }
             GatewayToFirmware::ClearFaults
         }
+        msg_id::COMMAND3 => {
+            if d.len() != 8 {
+                return Err(CanError::BadLength);
+            }
+            GatewayToFirmware::Command3(WheelCommand3 {
+                seq: u16::from_le_bytes([d[0], d[1]]),
+                wheels: [
+                    i16_to_speed([d[2], d[3]]),
+                    i16_to_speed([d[4], d[5]]),
+                    i16_to_speed([d[6], d[7]]),
+                ],
+            })
+        }
         _ => return Ok(None),
     }))
 }
 
-/// Encodes a firmware message for `node` into `out`, returning how many frames (1 or 2).
+/// Encodes a firmware message for `node` into `out`, returning how many frames (1, 2, or
+/// 3 for a three-wheel encoder report; at most [`MAX_FRAMES`]).
 ///
 /// # Errors
-/// [`CanError::BadNode`] if `node > 63`.
+/// [`CanError::BadNode`] if `node > 63`, [`CanError::BufferTooSmall`] if `out` holds
+/// fewer frames than the message needs.
 pub fn encode_from_firmware(
     node: u8,
     msg: &FirmwareToGateway,
-    out: &mut [CanFrame; 2],
+    out: &mut [CanFrame],
 ) -> Result<usize, CanError> {
+    let need = match msg {
+        FirmwareToGateway::Encoders(_) => 2,
+        FirmwareToGateway::Encoders3(_) => 3,
+        _ => 1,
+    };
+    if out.len() < need {
+        return Err(CanError::BufferTooSmall);
+    }
     match msg {
         FirmwareToGateway::Encoders(e) => {
             let s = e.seq.to_le_bytes();
@@ -244,23 +317,56 @@ pub fn encode_from_firmware(
             out[0] = CanFrame::full(can_id(node, msg_id::FW_HEARTBEAT)?, heartbeat_bytes(h));
             Ok(1)
         }
+        FirmwareToGateway::Encoders3(e) => {
+            let two = FirmwareToGateway::Encoders(EncoderReport {
+                seq: e.seq,
+                time_us: e.time_us,
+                left: e.counts[0],
+                right: e.counts[1],
+            });
+            encode_from_firmware(node, &two, out)?;
+            let c = e.counts[2].to_le_bytes();
+            out[2] = CanFrame::full(
+                can_id(node, msg_id::ENCODER_COUNTS3)?,
+                [c[0], c[1], c[2], c[3], 0, 0, 0, 0],
+            );
+            Ok(3)
+        }
     }
 }
 
-/// Gateway-side decoder for one firmware node: pairs encoder stamp and counts.
+/// Gateway-side decoder for one firmware node: pairs encoder stamp and counts (and, for
+/// three wheels, the third count).
 #[derive(Debug, Clone, Default)]
 pub struct FirmwareDecoder {
     node: u8,
+    three: bool,
     stamp: Option<(u16, u32)>,
+    /// Three wheels: stamp and the counts of wheels 0 and 1, waiting for wheel 2.
+    pending: Option<(u16, u32, i32, i32)>,
     orphans: u32,
 }
 
 impl FirmwareDecoder {
-    /// A decoder for frames from `node`.
+    /// A decoder for frames from two-wheel firmware `node`.
     pub const fn new(node: u8) -> Self {
         Self {
             node,
+            three: false,
             stamp: None,
+            pending: None,
+            orphans: 0,
+        }
+    }
+
+    /// A decoder for frames from three-wheel firmware `node`: stamp, counts and
+    /// EncoderCounts3 make one [`FirmwareToGateway::Encoders3`].
+    pub const fn three_wheels(node: u8) -> Self {
+        Self {
+            node,
+            three: true,
+            stamp: None,
+            pending: None,
             orphans: 0,
         }
     }
@@ -271,7 +377,7 @@ impl FirmwareDecoder {
     }
 
     /// Decodes one frame; `Ok(None)` for other nodes, the other direction, or a stamp
-    /// waiting for its counts.
+    /// waiting for its counts (three wheels: or counts waiting for wheel 2's).
     ///
     /// # Errors
     /// A [`CanError`] if the frame is ours but malformed, or counts arrive without a stamp.
@@ -291,6 +397,7 @@ impl FirmwareDecoder {
         Ok(Some(match cmd {
             msg_id::ENCODER_STAMP => {
                 need8()?;
+                self.pending = None;
                 self.stamp = Some((
                     u16::from_le_bytes([d[0], d[1]]),
                     u32::from_le_bytes([d[4], d[5], d[6], d[7]]),
@@ -299,15 +406,35 @@ impl FirmwareDecoder {
             }
             msg_id::ENCODER_COUNTS => {
                 need8()?;
+                self.pending = None;
                 let Some((seq, time_us)) = self.stamp.take() else {
                     self.orphans = self.orphans.saturating_add(1);
                     return Err(CanError::Orphan);
                 };
+                let left = i32::from_le_bytes([d[0], d[1], d[2], d[3]]);
+                let right = i32::from_le_bytes([d[4], d[5], d[6], d[7]]);
+                if self.three {
+                    self.pending = Some((seq, time_us, left, right));
+                    return Ok(None);
+                }
                 FirmwareToGateway::Encoders(EncoderReport {
                     seq,
                     time_us,
-                    left: i32::from_le_bytes([d[0], d[1], d[2], d[3]]),
-                    right: i32::from_le_bytes([d[4], d[5], d[6], d[7]]),
+                    left,
+                    right,
+                })
+            }
+            msg_id::ENCODER_COUNTS3 if self.three => {
+                need8()?;
+                let Some((seq, time_us, c0, c1)) = self.pending.take() else {
+                    self.stamp = None;
+                    self.orphans = self.orphans.saturating_add(1);
+                    return Err(CanError::Orphan);
+                };
+                FirmwareToGateway::Encoders3(EncoderReport3 {
+                    seq,
+                    time_us,
+                    counts: [c0, c1, i32::from_le_bytes([d[0], d[1], d[2], d[3]])],
                 })
             }
             msg_id::STATUS => {

@@ -15,6 +15,9 @@ pub enum FirmwareToGateway {
     Status(Status),
     /// Liveness.
     Heartbeat(Heartbeat),
+    /// Encoder counts of a three-wheel robot, sent instead of [`FirmwareToGateway::Encoders`]
+    /// every firmware control period. Appended after the two-wheel messages.
+    Encoders3(EncoderReport3),
 }
 
 /// Accumulated encoder counts of both wheels.
@@ -28,6 +31,17 @@ pub struct EncoderReport {
     pub left: i32,
     /// Right wheel count, wrapping; forward is positive.
     pub right: i32,
+}
+
+/// Accumulated encoder counts of three wheels (wheel 0, 1, 2 in the gateway's order).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EncoderReport3 {
+    /// Sequence number, +1 per report, wrapping.
+    pub seq: u16,
+    /// Firmware time of the sample [µs], wrapping (every ~71.6 min).
+    pub time_us: u32,
+    /// Counts of wheels 0, 1 and 2, wrapping, in the direction each motor turns.
+    pub counts: [i32; 3],
 }
 
 /// What the firmware is doing.

@@ -14,6 +14,11 @@ pub enum GatewayToFirmware {
     Heartbeat(Heartbeat),
     /// Clear latched faults (the watchdog stop clears itself when commands resume).
     ClearFaults,
+    /// Wheel velocity setpoints of a three-wheel robot (omnidirectional); feeds the
+    /// firmware watchdog like [`GatewayToFirmware::Command`], and shares its sequence.
+    /// Appended after the two-wheel messages: firmware built before it drops the frame as
+    /// an unknown payload (counted), so its watchdog stops the wheels.
+    Command3(WheelCommand3),
 }
 
 /// Wheel angular velocity setpoints.
@@ -25,6 +30,17 @@ pub struct WheelCommand {
     pub left: f32,
     /// Right wheel angular velocity [rad/s], positive drives the robot forward.
     pub right: f32,
+}
+
+/// Wheel angular velocity setpoints of a three-wheel robot, wheels in the gateway's order
+/// (wheel 0, 1, 2 as configured). Which turn is positive is the gateway's per-wheel
+/// direction setting; the firmware drives each motor as told.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WheelCommand3 {
+    /// Sequence number, +1 per command, wrapping (one sequence with [`WheelCommand`]).
+    pub seq: u16,
+    /// Angular velocity of wheels 0, 1 and 2 [rad/s].
+    pub wheels: [f32; 3],
 }
 
 /// Liveness message, sent by either side.

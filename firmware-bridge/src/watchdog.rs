@@ -1,7 +1,8 @@
 //! The firmware-side command watchdog.
 //!
-//! - Only a valid [`WheelCommand`] feeds it; heartbeats do not, so a gateway that is alive
-//!   but has stopped commanding still stops the wheels.
+//! - Only a valid [`WheelCommand`] (or [`WheelCommand3`], three wheels; both share one
+//!   sequence) feeds it; heartbeats do not, so a gateway that is alive but has stopped
+//!   commanding still stops the wheels.
 //! - No valid command for `timeout` → the setpoint is zero ([`FirmwareState::WatchdogStop`])
 //!   until a fresh command arrives; it then resumes at once (no re-arm handshake: the gateway
 //!   owns ramping).
@@ -18,7 +19,7 @@
 //! so it stays expired however long the silence lasts.
 
 use crate::firmware_to_gateway::{Faults, FirmwareState, Status};
-use crate::gateway_to_firmware::WheelCommand;
+use crate::gateway_to_firmware::{WheelCommand, WheelCommand3};
 
 /// What the watchdog did with a command.
 #[non_exhaustive]
@@ -58,7 +59,8 @@ pub struct CommandWatchdog {
     state: FirmwareState,
     faults: Faults,
     missed: u16,
-    setpoint: Setpoint,
+    /// Wheels 0, 1, 2 (left, right and zero for a two-wheel command).
+    setpoint: [f32; 3],
 }
 
 impl CommandWatchdog {
@@ -73,10 +75,7 @@ impl CommandWatchdog {
             state: FirmwareState::Idle,
             faults: Faults(0),
             missed: 0,
-            setpoint: Setpoint {
-                left: 0.0,
-                right: 0.0,
-            },
+            setpoint: [0.0; 3],
         }
     }
 
@@ -89,9 +88,19 @@ impl CommandWatchdog {
 
     /// Handles a received command at firmware time `now_us`.
     pub fn on_command(&mut self, now_us: u32, cmd: &WheelCommand) -> CommandOutcome {
-        self.poll(now_us);
-        let ok = |x: f32| x.is_finite() && x.abs() <= self.max_speed;
-        if !ok(cmd.left) || !ok(cmd.right) {
+        self.apply(now_us, cmd.seq, [cmd.left, cmd.right, 0.0])
+    }
+
+    /// Handles a received three-wheel command at firmware time `now_us`: the same rules
+    /// as [`Self::on_command`], in the same sequence.
+    pub fn on_command3(&mut self, now_us: u32, cmd: &WheelCommand3) -> CommandOutcome {
+        self.apply(now_us, cmd.seq, cmd.wheels)
+    }
+
+    fn apply(&mut self, now_us: u32, seq: u16, wheels: [f32; 3]) -> CommandOutcome {
+        self.poll_wheels(now_us);
+        let ok = |x: &f32| x.is_finite() && x.abs() <= self.max_speed;
+        if !wheels.iter().all(ok) {
             self.faults.0 |= Faults::BAD_COMMAND;
             return CommandOutcome::Invalid;
         }
@@ -101,7 +110,7 @@ impl CommandWatchdog {
         let outcome = if self.stopped() {
             CommandOutcome::Resynced
         } else {
-            let delta = cmd.seq.wrapping_sub(self.last_seq);
+            let delta = seq.wrapping_sub(self.last_seq);
             if delta == 0 || delta >= 0x8000 {
                 return CommandOutcome::Stale;
             }
@@ -114,18 +123,23 @@ impl CommandWatchdog {
                 CommandOutcome::AppliedAfterGap { missed }
             }
         };
-        self.last_seq = cmd.seq;
+        self.last_seq = seq;
         self.last_valid_us = now_us;
         self.state = FirmwareState::Running;
-        self.setpoint = Setpoint {
-            left: cmd.left,
-            right: cmd.right,
-        };
+        self.setpoint = wheels;
         outcome
     }
 
-    /// Advances to `now_us` and returns the setpoint to track (zero unless running).
+    /// Advances to `now_us` and returns the setpoint of the two wheels to track (zero
+    /// unless running).
     pub fn poll(&mut self, now_us: u32) -> Setpoint {
+        let [left, right, _] = self.poll_wheels(now_us);
+        Setpoint { left, right }
+    }
+
+    /// Advances to `now_us` and returns the setpoints of wheels 0, 1, 2 (zero unless
+    /// running; wheel 2 is zero after a two-wheel command).
+    pub fn poll_wheels(&mut self, now_us: u32) -> [f32; 3] {
         if self.state == FirmwareState::Running
             && now_us.wrapping_sub(self.last_valid_us) >= self.timeout_us
         {
@@ -135,10 +149,7 @@ impl CommandWatchdog {
         if self.state == FirmwareState::Running {
             self.setpoint
         } else {
-            Setpoint {
-                left: 0.0,
-                right: 0.0,
-            }
+            [0.0; 3]
         }
     }
 
@@ -238,6 +249,40 @@ mod tests {
         assert_eq!(w.poll(t0.wrapping_add(120_000)).left, 0.0);
         // Latched: a full clock wrap later it is still stopped.
         assert_eq!(w.poll(t0.wrapping_add(30)).left, 0.0);
+    }
+
+    #[test]
+    fn three_wheel_commands_share_the_rules_and_the_sequence() {
+        let mut w = CommandWatchdog::new(100_000, 50.0);
+        let c3 = |seq, wheels| WheelCommand3 { seq, wheels };
+        assert_eq!(
+            w.on_command3(0, &c3(7, [1.0, -2.0, 3.0])),
+            CommandOutcome::Resynced
+        );
+        assert_eq!(w.poll_wheels(10), [1.0, -2.0, 3.0]);
+        assert_eq!(w.poll(10).right, -2.0);
+        assert_eq!(
+            w.on_command3(20, &c3(7, [9.0; 3])),
+            CommandOutcome::Stale,
+            "same seq"
+        );
+        assert_eq!(w.on_command(30, &cmd(8, 1.5)), CommandOutcome::Applied);
+        assert_eq!(w.poll_wheels(40), [1.5, -1.5, 0.0]);
+        assert_eq!(
+            w.on_command3(50, &c3(9, [0.0, 0.0, 51.0])),
+            CommandOutcome::Invalid,
+            "third wheel over the limit"
+        );
+        assert_eq!(
+            w.on_command3(60, &c3(9, [0.0, f32::NAN, 0.0])),
+            CommandOutcome::Invalid
+        );
+        assert_eq!(w.poll_wheels(70), [1.5, -1.5, 0.0]);
+        assert_eq!(
+            w.poll_wheels(100_030),
+            [0.0; 3],
+            "the watchdog stops all three"
+        );
     }
 
     #[test]

@@ -7,8 +7,8 @@ use firmware_bridge::can::{
 };
 use firmware_bridge::odrive::{self, EncoderEstimates, FromOdrive, ToOdrive};
 use firmware_bridge::{
-    EncoderReport, Faults, FirmwareState, FirmwareToGateway, GatewayToFirmware, Heartbeat, Status,
-    WheelCommand,
+    EncoderReport, EncoderReport3, Faults, FirmwareState, FirmwareToGateway, GatewayToFirmware,
+    Heartbeat, Status, WheelCommand, WheelCommand3,
 };
 
 #[test]
@@ -119,6 +119,96 @@ fn firmware_messages_round_trip_through_the_pairing_decoder() {
     // Short frames are errors, not panics.
     let short = CanFrame::new(0x43, &[1, 2]).unwrap();
     assert_eq!(dec.decode(&short), Err(CanError::BadLength));
+}
+
+#[test]
+fn three_wheel_command_golden_bytes_quantise_to_ten_milliradians_and_saturate() {
+    let m = GatewayToFirmware::Command3(WheelCommand3 {
+        seq: 0x0102,
+        wheels: [1.5, -0.01, 400.0],
+    });
+    let f = encode_to_firmware(3, &m).unwrap();
+    assert_eq!(f.id(), 3 << 5 | 0x08);
+    // seq 0x0102 LE; 1.5 rad/s = 150 = 0x0096; -0.01 = -1 = 0xFFFF; 400 saturates at
+    // 327.67 = 32767 = 0x7FFF.
+    assert_eq!(f.data(), &[0x02, 0x01, 0x96, 0x00, 0xFF, 0xFF, 0xFF, 0x7F]);
+    let Some(GatewayToFirmware::Command3(c)) = decode_to_firmware(3, &f).unwrap() else {
+        panic!("not a three-wheel command");
+    };
+    assert_eq!(c.seq, 0x0102);
+    assert!((c.wheels[0] - 1.5).abs() < 1e-6);
+    assert!((c.wheels[1] + 0.01).abs() < 1e-6);
+    assert!((c.wheels[2] - 327.67).abs() < 1e-4);
+    // Half a unit rounds away from zero; non-finite speeds go out as zero.
+    let f = encode_to_firmware(
+        3,
+        &GatewayToFirmware::Command3(WheelCommand3 {
+            seq: 1,
+            wheels: [0.125, -0.125, f32::NAN],
+        }),
+    )
+    .unwrap();
+    assert_eq!(&f.data()[2..], &[13, 0, 0xF3, 0xFF, 0, 0]);
+    assert_eq!(decode_to_firmware(4, &f).unwrap(), None, "other node");
+    let short = CanFrame::new(3 << 5 | 0x08, &[1, 2, 3]).unwrap();
+    assert_eq!(decode_to_firmware(3, &short), Err(CanError::BadLength));
+}
+
+#[test]
+fn a_three_wheel_encoder_report_is_three_frames_paired_in_order() {
+    let m = FirmwareToGateway::Encoders3(EncoderReport3 {
+        seq: 1,
+        time_us: 2,
+        counts: [3, -4, 0x0102_0304],
+    });
+    let mut two = [CanFrame::default(); 2];
+    assert_eq!(
+        encode_from_firmware(2, &m, &mut two),
+        Err(CanError::BufferTooSmall)
+    );
+    let mut out = [CanFrame::default(); firmware_bridge::can::MAX_FRAMES];
+    assert_eq!(encode_from_firmware(2, &m, &mut out), Ok(3));
+    // The two-wheel stamp and counts, then wheel 2.
+    assert_eq!(
+        (out[0].id(), out[0].data()),
+        (0x42, &[1, 0, 0, 0, 2, 0, 0, 0][..])
+    );
+    assert_eq!(
+        (out[1].id(), out[1].data()),
+        (0x43, &[3, 0, 0, 0, 0xFC, 0xFF, 0xFF, 0xFF][..])
+    );
+    assert_eq!(
+        (out[2].id(), out[2].data()),
+        (0x49, &[0x04, 0x03, 0x02, 0x01, 0, 0, 0, 0][..])
+    );
+    let mut dec = FirmwareDecoder::three_wheels(2);
+    assert_eq!(dec.decode(&out[0]), Ok(None));
+    assert_eq!(dec.decode(&out[1]), Ok(None));
+    assert_eq!(dec.decode(&out[2]), Ok(Some(m)));
+    // Wheel 2 without the two frames before it, or after a lone stamp: dropped, counted.
+    assert_eq!(dec.decode(&out[2]), Err(CanError::Orphan));
+    assert_eq!(dec.decode(&out[0]), Ok(None));
+    assert_eq!(dec.decode(&out[2]), Err(CanError::Orphan));
+    assert_eq!(dec.orphans(), 2);
+    // A new stamp discards a report still waiting for wheel 2.
+    dec.decode(&out[0]).unwrap();
+    dec.decode(&out[1]).unwrap();
+    dec.decode(&out[0]).unwrap();
+    assert_eq!(dec.decode(&out[2]), Err(CanError::Orphan));
+    // A two-wheel decoder reads the first two frames as a two-wheel report and ignores
+    // wheel 2's frame.
+    let mut two_dec = FirmwareDecoder::new(2);
+    assert_eq!(two_dec.decode(&out[0]), Ok(None));
+    assert_eq!(
+        two_dec.decode(&out[1]),
+        Ok(Some(FirmwareToGateway::Encoders(EncoderReport {
+            seq: 1,
+            time_us: 2,
+            left: 3,
+            right: -4
+        })))
+    );
+    assert_eq!(two_dec.decode(&out[2]), Ok(None));
 }
 
 /// Byte layouts from the ODrive "CAN Protocol" documentation (CANSimple, 0.6.x).

@@ -22,8 +22,8 @@ use firmware_bridge::can::{
 use firmware_bridge::frame::{encode, Accumulator, FrameError, MAX_FRAME};
 use firmware_bridge::odrive::{self, EncoderEstimates, FromOdrive, ToOdrive};
 use firmware_bridge::{
-    EncoderReport, Faults, FirmwareState, FirmwareToGateway, GatewayToFirmware, Heartbeat, Status,
-    WheelCommand, PROTOCOL_VERSION,
+    EncoderReport, EncoderReport3, Faults, FirmwareState, FirmwareToGateway, GatewayToFirmware,
+    Heartbeat, Status, WheelCommand, WheelCommand3, PROTOCOL_VERSION,
 };
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
@@ -55,6 +55,8 @@ fn to_fw() -> impl Strategy<Value = GatewayToFirmware> {
         }),
         any::<u32>().prop_map(|uptime_ms| GatewayToFirmware::Heartbeat(Heartbeat { uptime_ms })),
         Just(GatewayToFirmware::ClearFaults),
+        (any::<u16>(), prop::array::uniform3(float32()))
+            .prop_map(|(seq, wheels)| GatewayToFirmware::Command3(WheelCommand3 { seq, wheels })),
     ]
 }
 
@@ -83,6 +85,13 @@ fn from_fw() -> impl Strategy<Value = FirmwareToGateway> {
             }
         ),
         any::<u32>().prop_map(|uptime_ms| FirmwareToGateway::Heartbeat(Heartbeat { uptime_ms })),
+        (any::<u16>(), any::<u32>(), any::<[i32; 3]>()).prop_map(|(seq, time_us, counts)| {
+            FirmwareToGateway::Encoders3(EncoderReport3 {
+                seq,
+                time_us,
+                counts,
+            })
+        }),
     ]
 }
 
@@ -169,9 +178,11 @@ fn random_payload_outcome<T: Serialize + DeserializeOwned + core::fmt::Debug>(
 /// Expected outcome of `decode_to_firmware` for a frame of ours, by the table in `can.rs`.
 fn to_firmware_rule(cmd: u8, d: &[u8]) -> Result<bool, CanError> {
     match cmd {
-        msg_id::COMMAND | msg_id::GW_HEARTBEAT if d.len() != 8 => Err(CanError::BadLength),
+        msg_id::COMMAND | msg_id::COMMAND3 | msg_id::GW_HEARTBEAT if d.len() != 8 => {
+            Err(CanError::BadLength)
+        }
         msg_id::GW_HEARTBEAT if d[0] != PROTOCOL_VERSION => Err(CanError::Version),
-        msg_id::COMMAND | msg_id::GW_HEARTBEAT => Ok(true),
+        msg_id::COMMAND | msg_id::COMMAND3 | msg_id::GW_HEARTBEAT => Ok(true),
         msg_id::CLEAR_FAULTS if !d.is_empty() => Err(CanError::BadLength),
         msg_id::CLEAR_FAULTS => Ok(true),
         _ => Ok(false),
@@ -386,6 +397,8 @@ proptest! {
             if let GatewayToFirmware::Command(c) = m {
                 prop_assert!(c.left.is_finite() && c.left.abs() <= 8388.61);
                 prop_assert!(c.right.is_finite() && c.right.abs() <= 8388.61);
+            } else if let GatewayToFirmware::Command3(c) = m {
+                prop_assert!(c.wheels.iter().all(|w| w.is_finite() && w.abs() <= 327.69));
             } else {
                 // Heartbeats and ClearFaults carry every byte that matters: the same frame.
                 let again = encode_to_firmware(node, &m).unwrap();
@@ -396,10 +409,33 @@ proptest! {
     }
 
     #[test]
+    fn three_wheel_can_commands_round_trip_to_ten_milliradians(
+        node in 0u8..64,
+        seq in any::<u16>(),
+        wheels in prop::array::uniform3(-327.0f32..327.0),
+    ) {
+        let m = GatewayToFirmware::Command3(WheelCommand3 { seq, wheels });
+        let f = encode_to_firmware(node, &m).unwrap();
+        let Some(GatewayToFirmware::Command3(c)) = decode_to_firmware(node, &f).unwrap() else {
+            return Err(TestCaseError::fail("not a three-wheel command"));
+        };
+        prop_assert_eq!(c.seq, seq);
+        for (got, sent) in c.wheels.iter().zip(wheels) {
+            // Half a unit (5 mrad/s), plus f32 rounding.
+            prop_assert!((got - sent).abs() <= 0.00501, "{} -> {}", sent, got);
+        }
+        prop_assert_eq!(encode_to_firmware(node, &GatewayToFirmware::Command3(c)).unwrap(), f);
+    }
+
+    #[test]
     fn firmware_messages_round_trip_over_can(node in 0u8..64, m in from_fw()) {
-        let mut frames = [CanFrame::default(); 2];
+        let mut frames = [CanFrame::default(); firmware_bridge::can::MAX_FRAMES];
         let n = encode_from_firmware(node, &m, &mut frames).unwrap();
-        let mut dec = FirmwareDecoder::new(node);
+        let mut dec = if matches!(m, FirmwareToGateway::Encoders3(_)) {
+            FirmwareDecoder::three_wheels(node)
+        } else {
+            FirmwareDecoder::new(node)
+        };
         let got: Vec<_> = frames[..n].iter().map(|f| dec.decode(f)).collect();
         let mut want = vec![Ok(None); n - 1];
         want.push(Ok(Some(m)));

@@ -6,8 +6,8 @@ mod feed;
 use feed::feed_all;
 use firmware_bridge::frame::{encode, Accumulator, FrameError, MAX_FRAME};
 use firmware_bridge::{
-    EncoderReport, Faults, FirmwareState, FirmwareToGateway, GatewayToFirmware, Heartbeat, Status,
-    WheelCommand,
+    EncoderReport, EncoderReport3, Faults, FirmwareState, FirmwareToGateway, GatewayToFirmware,
+    Heartbeat, Status, WheelCommand, WheelCommand3,
 };
 
 fn to_fw() -> Vec<GatewayToFirmware> {
@@ -31,6 +31,10 @@ fn to_fw() -> Vec<GatewayToFirmware> {
             uptime_ms: u32::MAX,
         }),
         GatewayToFirmware::ClearFaults,
+        GatewayToFirmware::Command3(WheelCommand3 {
+            seq: 65535,
+            wheels: [f32::MAX, -0.0, f32::MIN],
+        }),
     ]
 }
 
@@ -61,6 +65,11 @@ fn from_fw() -> Vec<FirmwareToGateway> {
             missed_commands: u16::MAX,
         }),
         FirmwareToGateway::Heartbeat(Heartbeat { uptime_ms: 0 }),
+        FirmwareToGateway::Encoders3(EncoderReport3 {
+            seq: u16::MAX,
+            time_us: u32::MAX,
+            counts: [i32::MIN, 0, i32::MAX],
+        }),
     ]
 }
 
@@ -90,7 +99,7 @@ fn every_message_round_trips_in_any_chunking() {
         let (got, errs) = feed_all::<FirmwareToGateway, 64>(&mut acc, &wire, chunk);
         assert_eq!(got, from_fw());
         assert!(errs.is_empty());
-        assert_eq!(acc.stats().frames, 5);
+        assert_eq!(acc.stats().frames as usize, from_fw().len());
         assert_eq!(acc.stats().dropped(), 0);
     }
 }
@@ -140,6 +149,21 @@ fn golden_bytes() {
             })),
             GOLDEN_STATUS,
         ),
+        (
+            frame(&GatewayToFirmware::Command3(WheelCommand3 {
+                seq: 1,
+                wheels: [1.0, -1.0, 0.5],
+            })),
+            GOLDEN_COMMAND3,
+        ),
+        (
+            frame(&FirmwareToGateway::Encoders3(EncoderReport3 {
+                seq: 2,
+                time_us: 20_000,
+                counts: [100, -100, 1],
+            })),
+            GOLDEN_ENCODERS3,
+        ),
     ];
     for (got, want) in cases {
         assert_eq!(got, want, "got {got:02x?}");
@@ -149,6 +173,17 @@ fn golden_bytes() {
 // 00 · COBS(version 01 · variant 00 · seq 01 · 1.0f32 LE · -1.0f32 LE · crc 0x17fe LE) · 00
 const GOLDEN_COMMAND: &[u8] = &[
     0x00, 0x02, 0x01, 0x02, 0x01, 0x01, 0x03, 0x80, 0x3f, 0x01, 0x05, 0x80, 0xbf, 0xfe, 0x17, 0x00,
+];
+// Three wheels (computed with an independent CRC-16/CCITT-FALSE and COBS, which reproduce
+// GOLDEN_COMMAND): version 01 · variant 03 · seq 01 · 1.0, -1.0, 0.5 f32 LE · crc 0xf8c6 LE
+const GOLDEN_COMMAND3: &[u8] = &[
+    0x00, 0x04, 0x01, 0x03, 0x01, 0x01, 0x03, 0x80, 0x3f, 0x01, 0x03, 0x80, 0xbf, 0x01, 0x01, 0x04,
+    0x3f, 0xc6, 0xf8, 0x00,
+];
+// version 01 · variant 03 · seq 02 · time a0 9c 01 · zigzag 100, -100, 1 = c8 01, c7 01, 02 ·
+// crc 0x817b LE
+const GOLDEN_ENCODERS3: &[u8] = &[
+    0x00, 0x0e, 0x01, 0x03, 0x02, 0xa0, 0x9c, 0x01, 0xc8, 0x01, 0xc7, 0x01, 0x02, 0x7b, 0x81, 0x00,
 ];
 // version 01 · variant 01 · uptime 1000 = varint e8 07 · crc
 const GOLDEN_GW_HEARTBEAT: &[u8] = &[0x00, 0x07, 0x01, 0x01, 0xe8, 0x07, 0xb8, 0x2c, 0x00];
@@ -274,4 +309,19 @@ fn frame_sizes() {
         right: i32::MIN,
     }));
     assert_eq!(enc.len(), 25, "largest encoder report");
+    // Three wheels: payload variant 1 + seq varint 3 + 3 × f32 = 16 bytes; body with version
+    // and CRC 19; COBS adds one; two delimiters.
+    let cmd3 = frame(&GatewayToFirmware::Command3(WheelCommand3 {
+        seq: u16::MAX,
+        wheels: [-1.0, 1.0, 0.0],
+    }));
+    assert_eq!(cmd3.len(), 22, "largest three-wheel command");
+    // 1 + 3 + 5 (time) + 3 × 5 (zig-zag i32) = 24, body 27, frame 30.
+    let enc3 = frame(&FirmwareToGateway::Encoders3(EncoderReport3 {
+        seq: u16::MAX,
+        time_us: u32::MAX,
+        counts: [i32::MIN; 3],
+    }));
+    assert_eq!(enc3.len(), 30, "largest three-wheel encoder report");
+    assert!(enc3.len() <= MAX_FRAME);
 }

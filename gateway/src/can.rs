@@ -1,17 +1,18 @@
 //! CAN transports: a [`CanBus`] trait with a SocketCAN implementation ([`SocketCanBus`])
 //! and an in-memory bus for tests and the loopback simulator ([`MemBus`]); on top of it
-//! [`CanTransport`] speaks our protocol or ODrive CANSimple.
+//! [`CanTransport`] speaks our protocol (two or three wheels) or ODrive CANSimple (one
+//! axis per wheel, two or three axes).
 
 use std::future::Future;
 use std::time::Instant;
 
 use firmware_bridge::can::{self as fcan, CanFrame, FirmwareDecoder};
 use firmware_bridge::odrive::{self, FromOdrive};
-use firmware_bridge::{GatewayToFirmware, WheelCommand};
+use firmware_bridge::{GatewayToFirmware, WheelCommand, WheelCommand3};
 use tokio::sync::broadcast;
 
 use crate::config::CanProtocol;
-use crate::kinematics::WheelSpeeds;
+use crate::kinematics::WheelVec;
 use crate::motor_faults::{AxisAction, AxisFault, OdriveAxes};
 use crate::transport::{Feedback, FeedbackDecoder, Transport};
 
@@ -159,10 +160,10 @@ enum Proto {
     },
     Odrive {
         axes: OdriveAxes,
-        left_dir: f64,
-        right_dir: f64,
-        left: Option<f64>,
-        right: Option<f64>,
+        /// Node id and ±1 sign of each wheel's axis, in wheel order.
+        wheels: Vec<(u8, f64)>,
+        /// Angle [rad] each axis reported since the last wheel sample.
+        angles: Vec<Option<f64>>,
         pending: Option<AxisFault>,
         warned_silent: bool,
     },
@@ -178,12 +179,31 @@ pub struct CanTransport<B> {
 }
 
 impl<B: CanBus> CanTransport<B> {
-    /// A transport speaking `protocol` on `bus`; `counts_per_rev` is used by our protocol.
+    /// A transport speaking `protocol` on `bus` for a two-wheel robot (three axes for
+    /// [`CanProtocol::Odrive3`]); `counts_per_rev` is used by our protocol.
     pub fn new(bus: B, protocol: CanProtocol, counts_per_rev: u32) -> Self {
+        Self::with_wheels(bus, protocol, counts_per_rev, 2)
+    }
+
+    /// A transport for a robot with `wheels` wheels (2 or 3): with our protocol, a
+    /// three-wheel robot's encoder reports are paired as three frames
+    /// ([`FirmwareDecoder::three_wheels`]). The ODrive protocols fix the count themselves.
+    pub fn with_wheels(bus: B, protocol: CanProtocol, counts_per_rev: u32, wheels: usize) -> Self {
+        let odrive = |wheels: Vec<(u8, f64)>| Proto::Odrive {
+            axes: OdriveAxes::with_nodes(&wheels.iter().map(|w| w.0).collect::<Vec<_>>()),
+            angles: vec![None; wheels.len()],
+            wheels,
+            pending: None,
+            warned_silent: false,
+        };
         let proto = match protocol {
             CanProtocol::Tubefleet { node } => Proto::Ours {
                 node,
-                decoder: FirmwareDecoder::new(node),
+                decoder: if wheels == 3 {
+                    FirmwareDecoder::three_wheels(node)
+                } else {
+                    FirmwareDecoder::new(node)
+                },
                 feedback: FeedbackDecoder::new(counts_per_rev),
             },
             CanProtocol::Odrive {
@@ -191,15 +211,13 @@ impl<B: CanBus> CanTransport<B> {
                 right_node,
                 left_direction,
                 right_direction,
-            } => Proto::Odrive {
-                axes: OdriveAxes::new(left_node, right_node),
-                left_dir: f64::from(left_direction),
-                right_dir: f64::from(right_direction),
-                left: None,
-                right: None,
-                pending: None,
-                warned_silent: false,
-            },
+            } => odrive(vec![
+                (left_node, f64::from(left_direction)),
+                (right_node, f64::from(right_direction)),
+            ]),
+            // The signs of an omni robot's wheels are `wheels.directions`, applied by the
+            // kinematics before the transport.
+            CanProtocol::Odrive3 { nodes } => odrive(nodes.iter().map(|&n| (n, 1.0)).collect()),
         };
         Self {
             bus,
@@ -214,25 +232,27 @@ impl<B: CanBus> CanTransport<B> {
 impl<B: CanBus> Transport for CanTransport<B> {
     type Error = CanBusError;
 
-    async fn send(&mut self, wheels: WheelSpeeds) -> Result<(), CanBusError> {
+    async fn send(&mut self, wheels: WheelVec) -> Result<(), CanBusError> {
         match &mut self.proto {
             Proto::Ours { node, .. } => {
                 self.seq = self.seq.wrapping_add(1);
-                let f = fcan::encode_to_firmware(
-                    *node,
-                    &GatewayToFirmware::Command(WheelCommand {
+                let msg = match *wheels {
+                    [a, b, c] => GatewayToFirmware::Command3(WheelCommand3 {
                         seq: self.seq,
-                        left: wheels.left as f32,
-                        right: wheels.right as f32,
+                        wheels: [a as f32, b as f32, c as f32],
                     }),
-                )
-                .map_err(CanBusError::Mapping)?;
+                    _ => GatewayToFirmware::Command(WheelCommand {
+                        seq: self.seq,
+                        left: wheels.first().copied().unwrap_or(0.0) as f32,
+                        right: wheels.get(1).copied().unwrap_or(0.0) as f32,
+                    }),
+                };
+                let f = fcan::encode_to_firmware(*node, &msg).map_err(CanBusError::Mapping)?;
                 self.bus.send(&f).await
             }
             Proto::Odrive {
                 axes,
-                left_dir,
-                right_dir,
+                wheels: axis_of,
                 warned_silent,
                 ..
             } => {
@@ -258,23 +278,17 @@ impl<B: CanBus> Transport for CanTransport<B> {
                          (enable the CANSimple heartbeat)"
                     );
                 }
-                // Zero on both axes unless both are known good: one wheel down stops the robot.
-                let wheels = if axes.drive_ok() {
-                    wheels
-                } else {
-                    WheelSpeeds {
-                        left: 0.0,
-                        right: 0.0,
-                    }
-                };
-                let [ln, rn] = axes.nodes();
+                // Zero on every axis unless all are known good: one wheel down stops the
+                // robot. A setpoint vector of the wrong length (never from our core) is zero.
+                let drive = axes.drive_ok() && wheels.len() == axis_of.len();
                 let to_turns = |w: f64, dir: f64| (w * dir / std::f64::consts::TAU) as f32;
-                let l = odrive::set_input_vel(ln, to_turns(wheels.left, *left_dir), 0.0)
-                    .map_err(CanBusError::Mapping)?;
-                let r = odrive::set_input_vel(rn, to_turns(wheels.right, *right_dir), 0.0)
-                    .map_err(CanBusError::Mapping)?;
-                self.bus.send(&l).await?;
-                self.bus.send(&r).await
+                for (i, &(node, dir)) in axis_of.iter().enumerate() {
+                    let w = if drive { wheels[i] } else { 0.0 };
+                    let f = odrive::set_input_vel(node, to_turns(w, dir), 0.0)
+                        .map_err(CanBusError::Mapping)?;
+                    self.bus.send(&f).await?;
+                }
+                Ok(())
             }
         }
     }
@@ -300,20 +314,13 @@ impl<B: CanBus> Transport for CanTransport<B> {
                 },
                 Proto::Odrive {
                     axes,
-                    left_dir,
-                    right_dir,
-                    left,
-                    right,
+                    wheels,
+                    angles,
                     pending,
                     ..
                 } => {
-                    let nodes = axes.nodes();
-                    for (i, (node, dir, slot)) in [
-                        (nodes[0], *left_dir, &mut *left),
-                        (nodes[1], *right_dir, &mut *right),
-                    ]
-                    .into_iter()
-                    .enumerate()
+                    for (i, (&(node, dir), slot)) in
+                        wheels.iter().zip(angles.iter_mut()).enumerate()
                     {
                         match odrive::decode_from_odrive(node, &f) {
                             Ok(Some(FromOdrive::Encoder(e))) => {
@@ -331,15 +338,15 @@ impl<B: CanBus> Transport for CanTransport<B> {
                             }
                         }
                     }
-                    // A wheel sample once both axes reported since the last one.
-                    if let (Some(l), Some(r)) = (*left, *right) {
-                        *left = None;
-                        *right = None;
-                        return Ok(Feedback::Wheels {
-                            left: l,
-                            right: r,
-                            time: self.epoch.elapsed().as_secs_f64(),
-                        });
+                    // A wheel sample once every axis reported since the last one.
+                    if angles.iter().all(Option::is_some) {
+                        let a: Vec<f64> = angles.iter_mut().filter_map(Option::take).collect();
+                        if let Some(angles) = WheelVec::from_slice(&a) {
+                            return Ok(Feedback::Wheels {
+                                angles,
+                                time: self.epoch.elapsed().as_secs_f64(),
+                            });
+                        }
                     }
                 }
             }

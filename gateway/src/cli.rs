@@ -61,7 +61,7 @@ pub async fn serve(
                 } else {
                     path.clone()
                 };
-                let t = SerialTransport::new(path, *baud, cfg.wheels.encoder_resolution);
+                let t = SerialTransport::new(path, *baud, cfg.wheels.encoder_resolution());
                 tokio::spawn(async move {
                     crate::run::run_with(&cfg, t, links)
                         .await
@@ -93,8 +93,17 @@ pub async fn serve(
                             (right_node, right_direction),
                         )
                     }
+                    CanProtocol::Odrive3 { nodes } => {
+                        tracing::info!(?nodes, "loopback ODrive axes on the in-memory CAN bus");
+                        loopback::spawn_odrive_axes(&cfg, bus.port(), &nodes.map(|n| (n, 1)))
+                    }
                 });
-                let t = CanTransport::new(bus.port(), *protocol, cfg.wheels.encoder_resolution);
+                let t = CanTransport::with_wheels(
+                    bus.port(),
+                    *protocol,
+                    cfg.wheels.encoder_resolution(),
+                    cfg.wheels.count(),
+                );
                 tokio::spawn(async move {
                     crate::run::run_with(&cfg, t, links)
                         .await
@@ -110,7 +119,12 @@ pub async fn serve(
             ) => {
                 let bus = SocketCanBus::open(interface)
                     .map_err(|e| format!("CAN interface {interface}: {e}"))?;
-                let t = CanTransport::new(bus, *protocol, cfg.wheels.encoder_resolution);
+                let t = CanTransport::with_wheels(
+                    bus,
+                    *protocol,
+                    cfg.wheels.encoder_resolution(),
+                    cfg.wheels.count(),
+                );
                 tokio::spawn(async move {
                     crate::run::run_with(&cfg, t, links)
                         .await

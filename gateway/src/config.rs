@@ -5,6 +5,7 @@
 //! fleet = "demo"                 # optional; `--fleet` overrides; default "default"
 //!
 //! [wheels]
+//! kind = "diff"                  # "diff" (default) or "omni3", see below
 //! radius = 0.033                 # [m], > 0
 //! separation = 0.16              # [m], > 0
 //! left_radius_multiplier = 1.0   # default 1, > 0
@@ -23,6 +24,8 @@
 //! min_velocity = -6.3
 //! max_velocity = 6.3
 //!
+//! # [limits.lateral]             # omni3 only: same keys as linear, for v_y; default none
+//!
 //! [timing]
 //! command_timeout = 0.5          # [s] no fresh `cmd` → zero; default 0.5
 //! control_period = 0.02          # [s] wheel command period; default 0.02
@@ -32,7 +35,8 @@
 //! path = "/dev/ttyACM0"          # serial
 //! baud = 115200                  # serial, default 115200
 //! # kind = "can": interface = "can0", protocol = "tubefleet" (node = 1) or "odrive"
-//! # (left_node, right_node, left_direction = 1, right_direction = -1: ±1 axis sign)
+//! # (left_node, right_node, left_direction = 1, right_direction = -1: ±1 axis sign;
+//! # omni3: nodes = [a, b, c], one axis per wheel, signs in `wheels.directions`)
 //!
 //! [loopback]                     # only used by the loopback simulator
 //! wheel_time_constant = 0.03     # [s] first-order wheel response; default 0.03
@@ -43,10 +47,52 @@
 //! dt = 0.2                       # [s] disturbance period h; default 0.2
 //! seed = 1                       # disturbance seed; default 1
 //! start = [0.0, 0.0, 0.0]        # true start pose
-//! # ODrive loopback only: raise Axis_Error `code` on wheel `axis` (0 left, 1 right) `after`
-//! # seconds, to rehearse a motor fault (see `crate::motor_faults`). Default: none.
+//! # ODrive loopback only: raise Axis_Error `code` on wheel `axis` (0 left, 1 right; omni3:
+//! # wheel 0, 1, 2) `after` seconds, to rehearse a motor fault (see `crate::motor_faults`).
+//! # Default: none.
 //! # odrive_fault = { axis = 1, code = 0x20, after = 2.0 }
 //! ```
+//!
+//! # Three-wheel omnidirectional robots (`kind = "omni3"`)
+//!
+//! ```toml
+//! [wheels]
+//! kind = "omni3"
+//! radius = 0.03                  # [m] wheel radius r, > 0
+//! base_radius = 0.15             # [m] L: robot centre to each wheel's contact point, > 0
+//! angles_deg = [0.0, 120.0, 240.0]  # wheel i sits at angle α_i [°]; this is the default
+//! directions = [1, 1, 1]         # ±1 per wheel, default all 1 (see below)
+//! encoder_resolution = 4096      # counts per wheel revolution, > 0
+//! max_wheel_speed = 30.0         # [rad/s] per wheel, optional (default: no limit)
+//! ```
+//!
+//! Convention: body frame x forward, y left, z up; wheel *i*'s contact point is at
+//! `L·(cos α_i, sin α_i)` (α_i counter-clockwise from x) and it rolls tangentially,
+//! positive counter-clockwise about the centre (direction `(−sin α_i, cos α_i)`), so for the
+//! body twist (v_x, v_y, ω)
+//!
+//! `ω_i = (−sin α_i · v_x + cos α_i · v_y + L · ω) / r`
+//!
+//! (see [`crate::kinematics::Omni3Drive`]). `directions[i]` is the sign between that
+//! wheel speed and the motor controller's positive turn, on every transport: the gateway
+//! sends `directions[i] · ω_i` and reads encoder `i` the same way. The three angles must
+//! make the mapping invertible (no two wheels rolling along one line through the same
+//! point; the default layout is). The separation keys are refused for omni3, and
+//! `base_radius`, `angles_deg`, `directions`, `max_wheel_speed` for diff.
+//!
+//! Limits: `[limits.linear]` applies to v_x, `[limits.lateral]` to v_y, `[limits.angular]`
+//! to ω, each as for diff drive; then, if a wheel would exceed `max_wheel_speed`, the whole
+//! body twist is scaled down by one factor so that the fastest wheel turns at exactly
+//! `max_wheel_speed`: the direction of motion and the ratio of translation to rotation are
+//! kept (clipping wheels one by one would change the motion). The scaled twist is what the
+//! limiters remember as sent.
+//!
+//! Transports for omni3: serial and `protocol = "tubefleet"` CAN send
+//! [`firmware_bridge::WheelCommand3`] and read [`firmware_bridge::EncoderReport3`]; ODrive
+//! drives three axes `transport.nodes = [a, b, c]` (wheel 0, 1, 2; `left_node`,
+//! `right_node` and the axis `*_direction` keys are refused: the signs are
+//! `wheels.directions`). Commands come as [`tubefleet_proto::OmniCmd`] (`v` is v_x, `vy`
+//! the lateral velocity); odometry reports v_x as `v`.
 
 use std::path::Path;
 
@@ -92,10 +138,12 @@ pub struct Config {
     pub fleet: String,
     /// Geometry and encoders.
     pub wheels: Wheels,
-    /// Linear limits.
+    /// Linear limits (v, or v_x for omni3).
     pub linear: AxisLimits,
     /// Angular limits.
     pub angular: AxisLimits,
+    /// Lateral limits (v_y; omni3 only, none for diff).
+    pub lateral: AxisLimits,
     /// Timing.
     pub timing: Timing,
     /// Transport.
@@ -107,29 +155,190 @@ pub struct Config {
     pub initial_pose: Option<[f64; 3]>,
 }
 
-/// Wheel geometry.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Wheels {
+/// Wheel geometry, by `wheels.kind`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Wheels {
+    /// `kind = "diff"` (the default): two wheels, differential drive.
+    Diff(DiffWheels),
+    /// `kind = "omni3"`: three omni wheels.
+    Omni3(Omni3Wheels),
+}
+
+impl Wheels {
+    /// Encoder counts per wheel revolution.
+    pub fn encoder_resolution(&self) -> u32 {
+        match self {
+            Self::Diff(w) => w.encoder_resolution,
+            Self::Omni3(w) => w.encoder_resolution,
+        }
+    }
+
+    /// Number of driven wheels (2 or 3).
+    pub fn count(&self) -> usize {
+        match self {
+            Self::Diff(_) => 2,
+            Self::Omni3(_) => 3,
+        }
+    }
+}
+
+/// Differential-drive geometry (`kind = "diff"`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiffWheels {
     /// Nominal wheel radius [m].
     pub radius: f64,
     /// Nominal wheel separation [m].
     pub separation: f64,
     /// Left radius multiplier.
-    #[serde(default = "one")]
     pub left_radius_multiplier: f64,
     /// Right radius multiplier.
-    #[serde(default = "one")]
     pub right_radius_multiplier: f64,
     /// Separation multiplier.
-    #[serde(default = "one")]
     pub separation_multiplier: f64,
     /// Encoder counts per wheel revolution.
     pub encoder_resolution: u32,
 }
 
-fn one() -> f64 {
-    1.0
+/// Three-wheel omnidirectional geometry (`kind = "omni3"`; convention in the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Omni3Wheels {
+    /// Wheel radius r [m].
+    pub radius: f64,
+    /// Centre to wheel contact L [m].
+    pub base_radius: f64,
+    /// Mounting angles α_i [rad] (the file gives degrees, `angles_deg`).
+    pub angles: [f64; 3],
+    /// ±1 per wheel: motor turn per kinematic wheel turn.
+    pub directions: [i8; 3],
+    /// Encoder counts per wheel revolution.
+    pub encoder_resolution: u32,
+    /// Fastest wheel speed the gateway commands [rad/s] (None: no limit).
+    pub max_wheel_speed: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawWheels {
+    kind: Option<String>,
+    radius: f64,
+    separation: Option<f64>,
+    left_radius_multiplier: Option<f64>,
+    right_radius_multiplier: Option<f64>,
+    separation_multiplier: Option<f64>,
+    encoder_resolution: u32,
+    base_radius: Option<f64>,
+    angles_deg: Option<[f64; 3]>,
+    directions: Option<[i8; 3]>,
+    max_wheel_speed: Option<f64>,
+}
+
+impl RawWheels {
+    fn validate(self) -> Result<Wheels, ConfigError> {
+        positive("wheels.radius", self.radius)?;
+        if self.encoder_resolution == 0 {
+            return Err(invalid("wheels.encoder_resolution", "must be > 0"));
+        }
+        let refuse = |key: &'static str, set: bool, kind: &str| {
+            if set {
+                Err(invalid(
+                    key,
+                    format!("not a key of `wheels.kind = \"{kind}\"`"),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        match self.kind.as_deref().unwrap_or("diff") {
+            "diff" => {
+                for (key, set) in [
+                    ("wheels.base_radius", self.base_radius.is_some()),
+                    ("wheels.angles_deg", self.angles_deg.is_some()),
+                    ("wheels.directions", self.directions.is_some()),
+                    ("wheels.max_wheel_speed", self.max_wheel_speed.is_some()),
+                ] {
+                    refuse(key, set, "diff")?;
+                }
+                let separation = self.separation.ok_or_else(|| {
+                    invalid("wheels.separation", "required for `wheels.kind = \"diff\"`")
+                })?;
+                let w = DiffWheels {
+                    radius: self.radius,
+                    separation,
+                    left_radius_multiplier: self.left_radius_multiplier.unwrap_or(1.0),
+                    right_radius_multiplier: self.right_radius_multiplier.unwrap_or(1.0),
+                    separation_multiplier: self.separation_multiplier.unwrap_or(1.0),
+                    encoder_resolution: self.encoder_resolution,
+                };
+                positive("wheels.separation", w.separation)?;
+                positive("wheels.left_radius_multiplier", w.left_radius_multiplier)?;
+                positive("wheels.right_radius_multiplier", w.right_radius_multiplier)?;
+                positive("wheels.separation_multiplier", w.separation_multiplier)?;
+                Ok(Wheels::Diff(w))
+            }
+            "omni3" => {
+                for (key, set) in [
+                    ("wheels.separation", self.separation.is_some()),
+                    (
+                        "wheels.left_radius_multiplier",
+                        self.left_radius_multiplier.is_some(),
+                    ),
+                    (
+                        "wheels.right_radius_multiplier",
+                        self.right_radius_multiplier.is_some(),
+                    ),
+                    (
+                        "wheels.separation_multiplier",
+                        self.separation_multiplier.is_some(),
+                    ),
+                ] {
+                    refuse(key, set, "omni3")?;
+                }
+                let base_radius = self.base_radius.ok_or_else(|| {
+                    invalid(
+                        "wheels.base_radius",
+                        "required for `wheels.kind = \"omni3\"`",
+                    )
+                })?;
+                positive("wheels.base_radius", base_radius)?;
+                let deg = self.angles_deg.unwrap_or([0.0, 120.0, 240.0]);
+                if deg.iter().any(|a| !a.is_finite()) {
+                    return Err(invalid("wheels.angles_deg", "must be finite"));
+                }
+                let angles = deg.map(f64::to_radians);
+                if !crate::kinematics::omni3_invertible(angles) {
+                    return Err(invalid(
+                        "wheels.angles_deg",
+                        format!(
+                            "{deg:?}: these wheels cannot produce every body motion (the \
+                             wheel-speed mapping is singular); e.g. [0, 120, 240]"
+                        ),
+                    ));
+                }
+                let directions = self.directions.unwrap_or([1; 3]);
+                if let Some(d) = directions.iter().find(|d| !matches!(d, 1 | -1)) {
+                    return Err(invalid(
+                        "wheels.directions",
+                        format!("each must be 1 or -1, got {d}"),
+                    ));
+                }
+                if let Some(m) = self.max_wheel_speed {
+                    positive("wheels.max_wheel_speed", m)?;
+                }
+                Ok(Wheels::Omni3(Omni3Wheels {
+                    radius: self.radius,
+                    base_radius,
+                    angles,
+                    directions,
+                    encoder_resolution: self.encoder_resolution,
+                    max_wheel_speed: self.max_wheel_speed,
+                }))
+            }
+            other => Err(invalid(
+                "wheels.kind",
+                format!("expected \"diff\" or \"omni3\", got {other:?}"),
+            )),
+        }
+    }
 }
 
 /// Optional limits on one axis.
@@ -186,7 +395,7 @@ pub enum CanProtocol {
         /// Node id.
         node: u8,
     },
-    /// ODrive CANSimple, one axis per wheel.
+    /// ODrive CANSimple, one axis per wheel of a differential drive.
     Odrive {
         /// Left axis node id.
         left_node: u8,
@@ -196,6 +405,12 @@ pub enum CanProtocol {
         left_direction: i8,
         /// +1 or −1 for the right axis.
         right_direction: i8,
+    },
+    /// ODrive CANSimple, one axis per wheel of a three-wheel robot (the axis signs are
+    /// `wheels.directions`).
+    Odrive3 {
+        /// Node ids of the axes of wheels 0, 1 and 2.
+        nodes: [u8; 3],
     },
 }
 
@@ -255,7 +470,7 @@ pub struct LoopbackConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OdriveFaultInjection {
-    /// Wheel: 0 left, 1 right.
+    /// Wheel: 0 left, 1 right (omni3: 0, 1, 2).
     pub axis: u8,
     /// Axis_Error bits (firmware 0.6.x numbering), non-zero.
     pub code: u32,
@@ -303,7 +518,7 @@ fn d_seed() -> u64 {
 struct Raw {
     robot: u32,
     fleet: Option<String>,
-    wheels: Wheels,
+    wheels: RawWheels,
     #[serde(default)]
     limits: RawLimits,
     #[serde(default)]
@@ -320,6 +535,7 @@ struct RawLimits {
     linear: AxisLimits,
     #[serde(default)]
     angular: AxisLimits,
+    lateral: Option<AxisLimits>,
 }
 
 #[derive(Deserialize)]
@@ -335,6 +551,7 @@ struct RawTransport {
     right_node: Option<u8>,
     left_direction: Option<i8>,
     right_direction: Option<i8>,
+    nodes: Option<Vec<u8>>,
 }
 
 fn positive(key: &'static str, x: f64) -> Result<(), ConfigError> {
@@ -397,6 +614,14 @@ const LIN: [&str; 6] = [
     "limits.linear.min_jerk",
     "limits.linear.max_jerk",
 ];
+const LAT: [&str; 6] = [
+    "limits.lateral.min_velocity",
+    "limits.lateral.max_velocity",
+    "limits.lateral.min_acceleration",
+    "limits.lateral.max_acceleration",
+    "limits.lateral.min_jerk",
+    "limits.lateral.max_jerk",
+];
 const ANG: [&str; 6] = [
     "limits.angular.min_velocity",
     "limits.angular.max_velocity",
@@ -440,17 +665,18 @@ impl Config {
     /// [`ConfigError`] naming the key that is wrong.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let raw: Raw = toml::from_str(text)?;
-        let w = raw.wheels;
-        positive("wheels.radius", w.radius)?;
-        positive("wheels.separation", w.separation)?;
-        positive("wheels.left_radius_multiplier", w.left_radius_multiplier)?;
-        positive("wheels.right_radius_multiplier", w.right_radius_multiplier)?;
-        positive("wheels.separation_multiplier", w.separation_multiplier)?;
-        if w.encoder_resolution == 0 {
-            return Err(invalid("wheels.encoder_resolution", "must be > 0"));
-        }
+        let w = raw.wheels.validate()?;
+        let omni = matches!(w, Wheels::Omni3(_));
         check_axis("limits.linear", LIN, &raw.limits.linear)?;
         check_axis("limits.angular", ANG, &raw.limits.angular)?;
+        if raw.limits.lateral.is_some() && !omni {
+            return Err(invalid(
+                "limits.lateral",
+                "only for `wheels.kind = \"omni3\"` (a differential drive has no lateral motion)",
+            ));
+        }
+        let lateral = raw.limits.lateral.unwrap_or_default();
+        check_axis("limits.lateral", LAT, &lateral)?;
         positive("timing.command_timeout", raw.timing.command_timeout)?;
         positive("timing.control_period", raw.timing.control_period)?;
         if raw.timing.control_period >= raw.timing.command_timeout {
@@ -482,7 +708,50 @@ impl Config {
                     "tubefleet" => CanProtocol::Tubefleet {
                         node: node("transport.node", t.node)?,
                     },
+                    "odrive" if omni => {
+                        for (key, set) in [
+                            ("transport.left_node", t.left_node.is_some()),
+                            ("transport.right_node", t.right_node.is_some()),
+                            ("transport.left_direction", t.left_direction.is_some()),
+                            ("transport.right_direction", t.right_direction.is_some()),
+                        ] {
+                            if set {
+                                return Err(invalid(
+                                    key,
+                                    "not a key of an omni3 robot: give `transport.nodes = \
+                                     [a, b, c]` and the signs in `wheels.directions`",
+                                ));
+                            }
+                        }
+                        let ids = t.nodes.ok_or_else(|| {
+                            invalid("transport.nodes", "required for an omni3 robot on ODrive")
+                        })?;
+                        let &[a, b, c] = ids.as_slice() else {
+                            return Err(invalid(
+                                "transport.nodes",
+                                format!("three node ids (wheel 0, 1, 2), got {}", ids.len()),
+                            ));
+                        };
+                        let nodes = [a, b, c];
+                        for n in nodes {
+                            node("transport.nodes", Some(n))?;
+                        }
+                        if a == b || b == c || a == c {
+                            return Err(invalid(
+                                "transport.nodes",
+                                format!("must be three different node ids, got {nodes:?}"),
+                            ));
+                        }
+                        CanProtocol::Odrive3 { nodes }
+                    }
                     "odrive" => {
+                        if t.nodes.is_some() {
+                            return Err(invalid(
+                                "transport.nodes",
+                                "only for `wheels.kind = \"omni3\"`: a differential drive has \
+                                 `left_node` and `right_node`",
+                            ));
+                        }
                         let left_node = node("transport.left_node", t.left_node)?;
                         let right_node = node("transport.right_node", t.right_node)?;
                         if left_node == right_node {
@@ -541,8 +810,11 @@ impl Config {
             return Err(invalid("loopback.start", "must be finite"));
         }
         if let Some(f) = lb.odrive_fault {
-            if f.axis > 1 {
-                return Err(invalid("loopback.odrive_fault.axis", "must be 0 or 1"));
+            if usize::from(f.axis) >= w.count() {
+                return Err(invalid(
+                    "loopback.odrive_fault.axis",
+                    format!("must be a wheel index, 0 to {}", w.count() - 1),
+                ));
             }
             if f.code == 0 {
                 return Err(invalid("loopback.odrive_fault.code", "must be non-zero"));
@@ -564,6 +836,7 @@ impl Config {
             wheels: w,
             linear: raw.limits.linear,
             angular: raw.limits.angular,
+            lateral,
             timing: raw.timing,
             transport,
             loopback: lb,

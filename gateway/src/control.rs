@@ -1,6 +1,12 @@
-//! The gateway's pure core: (v, ω) commands in, limited wheel speeds out each control
-//! period, the gateway-side command timeout, and odometry from wheel feedback.
-//! Time is passed in (seconds on any monotonic clock), so tests drive it with a fake clock.
+//! The gateway's pure core: (v, ω) commands (and v_y for an omni robot) in, limited wheel
+//! speeds out each control period, the gateway-side command timeout, and odometry from
+//! wheel feedback. Time is passed in (seconds on any monotonic clock), so tests drive it
+//! with a fake clock.
+//!
+//! Lateral velocity: a differential drive ignores a command with `vy ≠ 0` (it cannot
+//! follow it, and driving only its forward part would be a different motion); an omni
+//! robot limits `v`, `vy` and `ω` each by its limiter, then scales the three together to
+//! the per-wheel speed limit (see [`crate::config`]).
 //!
 //! Command timeout: no fresh `cmd` for `timing.command_timeout` → the target is zero and the
 //! wheels are commanded to zero *immediately*, bypassing the acceleration and jerk limits
@@ -17,16 +23,18 @@ use tubefleet_proto as proto;
 
 use crate::config::Config;
 use crate::estop::{EstopInput, EstopLatch, EstopOutcome};
-use crate::kinematics::{DiffDrive, SpeedLimiter, WheelSpeeds};
+use crate::kinematics::{Kinematics, SpeedLimiter, WheelVec};
 use crate::odometry::{OdomState, Odometry};
 
 /// What a control tick decided.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tick {
     /// Wheel speeds to send.
-    pub wheels: WheelSpeeds,
+    pub wheels: WheelVec,
     /// Limited body twist (v, ω) behind them.
     pub twist: (f64, f64),
+    /// Limited lateral velocity behind them (0 for a differential drive).
+    pub vy: f64,
     /// Whether this tick entered or left the command timeout.
     pub event: Option<TimeoutEvent>,
     /// Whether an e-stop or a motor fault holds the wheels at zero.
@@ -49,15 +57,17 @@ pub enum TimeoutEvent {
 #[derive(Debug, Clone)]
 pub struct GatewayCore {
     robot: u32,
-    kin: DiffDrive,
+    kin: Kinematics,
     linear: SpeedLimiter,
+    lateral: SpeedLimiter,
     angular: SpeedLimiter,
     timeout: f64,
     period: f64,
-    target: (f64, f64),
+    /// (v, v_y, ω).
+    target: (f64, f64, f64),
     last_cmd_time: Option<f64>,
     last_seq: Option<u32>,
-    prev: [(f64, f64); 2],
+    prev: [(f64, f64, f64); 2],
     last_tick: Option<f64>,
     timed_out: bool,
     start: f64,
@@ -72,7 +82,7 @@ impl GatewayCore {
     /// A core for a validated configuration, starting at time `now`, timed out until the
     /// first command.
     pub fn new(cfg: &Config, now: f64) -> Self {
-        let kin = DiffDrive::new(&cfg.wheels);
+        let kin = Kinematics::new(&cfg.wheels);
         let mut odom = Odometry::new(kin);
         if let Some([x, y, th]) = cfg.initial_pose {
             odom.reset(x, y, th);
@@ -81,13 +91,14 @@ impl GatewayCore {
             robot: cfg.robot,
             kin,
             linear: SpeedLimiter::new(cfg.linear),
+            lateral: SpeedLimiter::new(cfg.lateral),
             angular: SpeedLimiter::new(cfg.angular),
             timeout: cfg.timing.command_timeout,
             period: cfg.timing.control_period,
-            target: (0.0, 0.0),
+            target: (0.0, 0.0, 0.0),
             last_cmd_time: None,
             last_seq: None,
-            prev: [(0.0, 0.0); 2],
+            prev: [(0.0, 0.0, 0.0); 2],
             last_tick: None,
             timed_out: true,
             start: now,
@@ -109,7 +120,7 @@ impl GatewayCore {
         self.estop.engaged()
     }
 
-    /// Marks wheel axis `axis` (0 left, 1 right) faulted or not.
+    /// Marks wheel axis `axis` (0 left, 1 right; omni3: wheel 0, 1, 2) faulted or not.
     pub fn on_motor_fault(&mut self, axis: u8, active: bool) {
         let bit = 1u8.checked_shl(u32::from(axis)).unwrap_or(0);
         if active {
@@ -125,16 +136,28 @@ impl GatewayCore {
     }
 
     /// Kinematics in use.
-    pub fn kinematics(&self) -> DiffDrive {
+    pub fn kinematics(&self) -> Kinematics {
         self.kin
     }
 
-    /// Accepts a command received at `now`; returns false if it was ignored (other robot,
-    /// non-finite, or older than the newest). After a command timeout any sequence
-    /// number starts a new sequence: a restarted agent counts from scratch, and its
-    /// commands must not be dropped as old until they catch up with its predecessor's.
+    /// Accepts a unicycle command received at `now` ([`Self::on_omni_cmd`] with `vy = 0`).
     pub fn on_cmd(&mut self, now: f64, cmd: &proto::Cmd) -> bool {
-        if cmd.robot != self.robot || !cmd.v.is_finite() || !cmd.omega.is_finite() {
+        self.on_omni_cmd(now, &proto::OmniCmd::from(*cmd))
+    }
+
+    /// Accepts a command received at `now`; returns false if it was ignored (other robot,
+    /// non-finite, older than the newest, or a lateral velocity for a robot that cannot
+    /// move sideways). After a command timeout any sequence number starts a new sequence:
+    /// a restarted agent counts from scratch, and its commands must not be dropped as old
+    /// until they catch up with its predecessor's.
+    pub fn on_omni_cmd(&mut self, now: f64, omni: &proto::OmniCmd) -> bool {
+        let cmd = &omni.cmd;
+        if cmd.robot != self.robot
+            || !cmd.v.is_finite()
+            || !cmd.omega.is_finite()
+            || !omni.vy.is_finite()
+            || (omni.vy != 0.0 && !self.kin.holonomic())
+        {
             return false;
         }
         let timed_out = self.last_cmd_time.is_none_or(|t| now - t >= self.timeout);
@@ -146,7 +169,7 @@ impl GatewayCore {
         }
         self.last_seq = Some(cmd.seq);
         self.last_cmd_time = Some(now);
-        self.target = (cmd.v, cmd.omega);
+        self.target = (cmd.v, omni.vy, cmd.omega);
         true
     }
 
@@ -163,23 +186,34 @@ impl GatewayCore {
                 self.timed_out = false;
                 event = Some(TimeoutEvent::Resumed);
             }
-            let (v, w) = self.target;
-            let v = self.linear.limit(v, self.prev[0].0, self.prev[1].0, dt);
-            let w = self.angular.limit(w, self.prev[0].1, self.prev[1].1, dt);
-            (v, w)
+            let (v, vy, w) = self.target;
+            let [p0, p1] = self.prev;
+            let v = self.linear.limit(v, p0.0, p1.0, dt);
+            let vy = self.lateral.limit(vy, p0.1, p1.1, dt);
+            let w = self.angular.limit(w, p0.2, p1.2, dt);
+            (v, vy, w)
         } else {
             if !self.timed_out {
                 self.timed_out = true;
                 event = Some(TimeoutEvent::Stopped { after: since });
             }
-            (0.0, 0.0)
+            (0.0, 0.0, 0.0)
         };
         let held = self.held();
-        let twist = if held { (0.0, 0.0) } else { twist };
+        let twist = if held { (0.0, 0.0, 0.0) } else { twist };
+        let (twist, wheels) = match self.kin {
+            Kinematics::Diff(k) => (twist, k.wheel_speeds(twist.0, twist.2).into()),
+            Kinematics::Omni3(k) => {
+                // A differential drive never gets here with vy ≠ 0 (refused in on_omni_cmd).
+                let (t, w) = k.scale_to_wheel_limit(twist);
+                (t, WheelVec::three(w))
+            }
+        };
         self.prev = [twist, self.prev[0]];
         Tick {
-            wheels: self.kin.wheel_speeds(twist.0, twist.1),
-            twist,
+            wheels,
+            twist: (twist.0, twist.2),
+            vy: twist.1,
             event,
             held,
         }
@@ -190,10 +224,10 @@ impl GatewayCore {
         self.timed_out
     }
 
-    /// Feeds absolute wheel angles [rad] sampled at `time` [s]; returns the odometry message
-    /// stamped `stamp_us`.
-    pub fn on_wheels(&mut self, left: f64, right: f64, time: f64, stamp_us: u64) -> proto::Odom {
-        let s = self.odom.update(left, right, time);
+    /// Feeds absolute wheel angles [rad] (one per wheel, as the transport reports them)
+    /// sampled at `time` [s]; returns the odometry message stamped `stamp_us`.
+    pub fn on_wheels(&mut self, angles: &[f64], time: f64, stamp_us: u64) -> proto::Odom {
+        let s = self.odom.update_wheels(angles, time);
         self.odom_seq = self.odom_seq.wrapping_add(1);
         to_odom(self.robot, self.odom_seq, stamp_us, s)
     }

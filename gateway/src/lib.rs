@@ -1,10 +1,12 @@
 //! tubefleet gateway: the agent's (v, ω) → wheel speeds → motor frames over serial or CAN,
 //! encoder feedback → odometry; and the loopback simulator that stands in for motor
-//! controller and robot body.
+//! controller and robot body. Differential-drive robots (two wheels) and three-wheel
+//! omnidirectional ones (`[wheels] kind = "omni3"`, which also take a lateral velocity
+//! `vy`, [`tubefleet_proto::OmniCmd`]).
 //!
 //! - [`config`]: validated TOML configuration.
 //! - [`kinematics`], [`odometry`]: `diff_drive_controller`-style kinematics, limits and
-//!   exact-arc odometry.
+//!   exact-arc odometry; the three-wheel omni mapping and its inverse.
 //! - [`control`]: the pure gateway core (command timeout, limiting, odometry, holds), clock
 //!   passed in; [`estop`]: the fleet e-stop latch.
 //! - [`transport`] with [`serial`] and [`can`]: one trait, several links;
@@ -27,7 +29,7 @@
 //! it from a re-publish, hence `--repeat-ms`. Details: [`estop`].
 //!
 //! **Motor faults** (ODrive over CAN; published as [`tubefleet_proto::MotorFault`] on
-//! `tubefleet/<fleet>/<robot>/fault` when they appear, change and clear). Both wheels go
+//! `tubefleet/<fleet>/<robot>/fault` when they appear, change and clear). Every wheel goes
 //! to zero whichever axis faulted. The gateway clears only what its own command stream
 //! caused — `WATCHDOG_TIMER_EXPIRED`, `MISSING_INPUT` (and the transient `INITIALIZING`) —
 //! and drives again once the axis heartbeats closed-loop control. Every other error

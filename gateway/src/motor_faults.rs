@@ -3,16 +3,17 @@
 //! [`crate::can::CanTransport`] turns its decisions into frames.
 //!
 //! What is guaranteed:
-//! - **Zero unless both axes are known good.** The commanded wheel speeds go out only
-//!   while the latest heartbeat of *both* axes shows `CLOSED_LOOP_CONTROL` with no error
-//!   and neither axis has latched; otherwise both axes get Set_Input_Vel 0 every period. A
-//!   robot with one wheel down therefore stops instead of spinning on the other wheel, and
-//!   an axis coming back starts from a zero setpoint.
+//! - **Zero unless every axis is known good.** The commanded wheel speeds go out only
+//!   while the latest heartbeat of *every* axis (two for a differential drive, three for an
+//!   omni robot) shows `CLOSED_LOOP_CONTROL` with no error and no axis has latched;
+//!   otherwise every axis gets Set_Input_Vel 0 every period. A robot with one wheel down
+//!   therefore stops instead of spinning on the others, and an axis coming back starts
+//!   from a zero setpoint.
 //! - **Never clear a latched error.** Clear_Errors is sent only for an `Axis_Error` that
 //!   [`odrive::classify`] calls [`ErrorClass::Clearable`] (an expired watchdog, a missing
 //!   input: the command stream lapsed, the drive is fine), at most once per
 //!   [`REARM_HOLDOFF`]. Any other bit latches the axis in this supervisor for the rest of
-//!   the gateway's run: no Clear_Errors, no Set_Axis_State, zero setpoints on both axes,
+//!   the gateway's run: no Clear_Errors, no Set_Axis_State, zero setpoints on all axes,
 //!   even if the error later disappears from the heartbeat (someone cleared it with
 //!   odrivetool, or the ODrive was power-cycled). To drive again an operator fixes the
 //!   cause, clears the error on the ODrive itself, and restarts the gateway; a gateway that
@@ -36,7 +37,7 @@ pub const REARM_HOLDOFF: f64 = 0.5;
 /// A fault of one wheel axis appeared, changed or went away.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct AxisFault {
-    /// Wheel: 0 left, 1 right.
+    /// Wheel: 0 left, 1 right (omni3: wheel 0, 1, 2).
     pub axis: u8,
     /// ODrive node id of the axis.
     pub node: u8,
@@ -77,16 +78,21 @@ impl Axis {
     }
 }
 
-/// Supervision of the two wheel axes (left, right).
+/// Supervision of the wheel axes (left, right; or an omni robot's wheels 0, 1, 2).
 #[derive(Debug, Clone)]
 pub struct OdriveAxes {
-    axes: [Axis; 2],
+    axes: Vec<Axis>,
 }
 
 impl OdriveAxes {
     /// Axes `left` and `right` (node ids), nothing heard from them yet.
     pub fn new(left: u8, right: u8) -> Self {
-        let axis = |node| Axis {
+        Self::with_nodes(&[left, right])
+    }
+
+    /// One axis per wheel, node ids in wheel order, nothing heard from them yet.
+    pub fn with_nodes(nodes: &[u8]) -> Self {
+        let axis = |&node| Axis {
             node,
             heartbeat: None,
             latched: None,
@@ -94,17 +100,17 @@ impl OdriveAxes {
             arm_at: None,
         };
         Self {
-            axes: [axis(left), axis(right)],
+            axes: nodes.iter().map(axis).collect(),
         }
     }
 
-    /// Node ids (left, right).
-    pub fn nodes(&self) -> [u8; 2] {
-        [self.axes[0].node, self.axes[1].node]
+    /// Node ids, in wheel order.
+    pub fn nodes(&self) -> impl Iterator<Item = u8> + '_ {
+        self.axes.iter().map(|a| a.node)
     }
 
-    /// Takes a heartbeat of wheel `axis` (0 left, 1 right; others ignored); returns the
-    /// fault change it shows, if any.
+    /// Takes a heartbeat of wheel `axis` (0 left, 1 right, or omni wheel 0–2; others
+    /// ignored); returns the fault change it shows, if any.
     pub fn on_heartbeat(&mut self, axis: usize, h: Heartbeat) -> Option<AxisFault> {
         let a = self.axes.get_mut(axis)?;
         a.heartbeat = Some(h);
@@ -153,7 +159,7 @@ impl OdriveAxes {
     /// clearable error, arming only for an axis whose heartbeat shows it out of closed loop,
     /// each axis at most once per [`REARM_HOLDOFF`].
     pub fn actions(&mut self, now: f64) -> impl Iterator<Item = AxisAction> {
-        let mut out = [None; 4];
+        let mut out = vec![None; 2 * self.axes.len()];
         for (i, a) in self.axes.iter_mut().enumerate() {
             let Some(h) = a.heartbeat else { continue };
             if a.latched.is_some() || a.good() {
@@ -171,8 +177,8 @@ impl OdriveAxes {
         out.into_iter().flatten()
     }
 
-    /// Whether the commanded speeds may go out: both axes in closed loop, no error, not
-    /// latched. Otherwise both setpoints must be zero.
+    /// Whether the commanded speeds may go out: every axis in closed loop, no error, not
+    /// latched. Otherwise every setpoint must be zero.
     pub fn drive_ok(&self) -> bool {
         self.axes.iter().all(Axis::good)
     }
@@ -288,6 +294,30 @@ mod tests {
             assert!(!s.drive_ok() && s.latched());
             assert!(acts(&mut s, 100.0).is_empty());
         }
+    }
+
+    #[test]
+    fn three_axes_drive_only_when_all_three_run() {
+        let mut s = OdriveAxes::with_nodes(&[4, 5, 6]);
+        assert_eq!(s.nodes().collect::<Vec<_>>(), [4, 5, 6]);
+        for i in 0..3 {
+            s.on_heartbeat(i, hb(0, IDLE));
+        }
+        assert_eq!(
+            acts(&mut s, 0.0),
+            [AxisAction::Arm(4), AxisAction::Arm(5), AxisAction::Arm(6)]
+        );
+        s.on_heartbeat(0, hb(0, RUN));
+        s.on_heartbeat(1, hb(0, RUN));
+        assert!(!s.drive_ok(), "wheel 2 not up yet");
+        s.on_heartbeat(2, hb(0, RUN));
+        assert!(s.drive_ok());
+        let ev = s
+            .on_heartbeat(2, hb(error::DRV_FAULT, IDLE))
+            .expect("reported");
+        assert_eq!((ev.axis, ev.node, ev.class), (2, 6, FaultClass::Latched));
+        assert!(!s.drive_ok() && s.latched());
+        assert_eq!(s.on_heartbeat(3, hb(0, RUN)), None, "no such axis");
     }
 
     #[test]

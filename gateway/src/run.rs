@@ -11,7 +11,7 @@ use tubefleet_proto as proto;
 use crate::config::Config;
 use crate::control::{GatewayCore, TimeoutEvent};
 use crate::estop::{EstopInput, EstopOutcome};
-use crate::kinematics::WheelSpeeds;
+use crate::kinematics::WheelVec;
 use crate::transport::{Feedback, Transport};
 
 /// Errors that end the gateway loop (none come from frames or a lost port: those are
@@ -32,10 +32,12 @@ pub fn unix_us() -> u64 {
 
 /// The gateway loop's channels: commands and e-stop inputs in, odometry and motor faults
 /// out. Every output is best effort (`try_send`): a slow consumer never stalls the loop.
+/// Commands are [`proto::OmniCmd`] (Zenoh's `cmd`), or anything that converts into one,
+/// such as a unicycle [`proto::Cmd`].
 #[derive(Debug)]
-pub struct Links {
+pub struct Links<C = proto::OmniCmd> {
     /// Velocity commands (`cmd`). The loop ends when this closes.
-    pub cmds: mpsc::Receiver<proto::Cmd>,
+    pub cmds: mpsc::Receiver<C>,
     /// Odometry (`odom`).
     pub odom: mpsc::Sender<proto::Odom>,
     /// Inputs on the fleet e-stop key. When it closes the latch keeps its state.
@@ -48,10 +50,10 @@ pub struct Links {
 ///
 /// # Errors
 /// As [`run_with`].
-pub async fn run<T: Transport>(
+pub async fn run<T: Transport, C: Into<proto::OmniCmd> + Send>(
     cfg: &Config,
     transport: T,
-    cmds: mpsc::Receiver<proto::Cmd>,
+    cmds: mpsc::Receiver<C>,
     odom: mpsc::Sender<proto::Odom>,
 ) -> Result<(), GatewayError<T::Error>> {
     let (_estop_tx, estop) = mpsc::channel(1);
@@ -69,11 +71,6 @@ pub async fn run<T: Transport>(
     .await
 }
 
-const ZERO: WheelSpeeds = WheelSpeeds {
-    left: 0.0,
-    right: 0.0,
-};
-
 /// Runs until `links.cmds` is closed. Every `timing.control_period` it sends the limited
 /// wheel speeds (zero while commands are stale, the fleet e-stop holds or a motor is
 /// faulted); each wheel feedback becomes an `Odom`, each motor fault change a
@@ -82,10 +79,10 @@ const ZERO: WheelSpeeds = WheelSpeeds {
 /// # Errors
 /// None today: transport errors are logged and retried. The type leaves room for
 /// transports with fatal errors.
-pub async fn run_with<T: Transport>(
+pub async fn run_with<T: Transport, C: Into<proto::OmniCmd> + Send>(
     cfg: &Config,
     mut transport: T,
-    links: Links,
+    links: Links<C>,
 ) -> Result<(), GatewayError<T::Error>> {
     let Links {
         mut cmds,
@@ -97,6 +94,8 @@ pub async fn run_with<T: Transport>(
     let t0 = Instant::now();
     let now = || t0.elapsed().as_secs_f64();
     let mut core = GatewayCore::new(cfg, now());
+    let zero = WheelVec::zeros(cfg.wheels.count());
+    let mut lateral_refused: u64 = 0;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(cfg.timing.control_period));
     tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
     let mut send_errors: u64 = 0;
@@ -123,8 +122,20 @@ pub async fn run_with<T: Transport>(
             }
             c = cmds.recv() => {
                 let Some(c) = c else { return Ok(()) };
-                if !core.on_cmd(now(), &c) {
-                    tracing::debug!(seq = c.seq, "ignored cmd (other robot, stale or non-finite)");
+                let c: proto::OmniCmd = c.into();
+                if !core.on_omni_cmd(now(), &c) {
+                    if c.vy != 0.0 && !core.kinematics().holonomic() && c.cmd.robot == cfg.robot {
+                        lateral_refused += 1;
+                        if lateral_refused.is_power_of_two() {
+                            tracing::warn!(
+                                robot = cfg.robot, vy = c.vy,
+                                "ignored cmd with a lateral velocity ({lateral_refused} so far): \
+                                 this robot is a differential drive (wheels.kind = \"diff\")"
+                            );
+                        }
+                    } else {
+                        tracing::debug!(seq = c.cmd.seq, "ignored cmd (other robot, stale or non-finite)");
+                    }
                 }
             }
             e = estop.recv(), if estop_open => {
@@ -135,15 +146,15 @@ pub async fn run_with<T: Transport>(
                 let outcome = core.on_estop(&e);
                 if outcome == EstopOutcome::Engaged {
                     // Zero now, not at the next period.
-                    let sent = transport.send(ZERO).await;
+                    let sent = transport.send(zero).await;
                     log_estop(cfg.robot, &e, outcome, sent.is_ok());
                 } else {
                     log_estop(cfg.robot, &e, outcome, true);
                 }
             }
             fb = transport.recv() => match fb {
-                Ok(Feedback::Wheels { left, right, time }) => {
-                    let o = core.on_wheels(left, right, time, unix_us());
+                Ok(Feedback::Wheels { angles, time }) => {
+                    let o = core.on_wheels(&angles, time, unix_us());
                     if odom.try_send(o).is_err() {
                         tracing::trace!("odometry consumer is behind; dropped one");
                     }
@@ -153,7 +164,7 @@ pub async fn run_with<T: Transport>(
                     if f.active {
                         tracing::error!(
                             robot = cfg.robot, axis = f.axis, node = f.node,
-                            "motor fault {:#010x} ({:?}): both wheels held at zero{}",
+                            "motor fault {:#010x} ({:?}): every wheel held at zero{}",
                             f.code, f.class,
                             if f.class == proto::FaultClass::Latched {
                                 " until an operator clears it on the motor controller and restarts the gateway"
@@ -161,7 +172,7 @@ pub async fn run_with<T: Transport>(
                                 " until the axis is back"
                             }
                         );
-                        if let Err(e) = transport.send(ZERO).await {
+                        if let Err(e) = transport.send(zero).await {
                             tracing::warn!("cannot send the zero for a motor fault: {e}");
                         }
                     } else {

@@ -1,16 +1,17 @@
-//! Serial transport (tokio-serial) with our framing. A port that disappears (USB unplugged,
+//! Serial transport (tokio-serial) with our framing: `Command` for two wheels, `Command3`
+//! for three (the wheel count is the length of what is sent). A port that disappears (USB unplugged,
 //! the loopback simulator restarted) is reopened with exponential backoff, 50 ms doubling to
 //! 2 s; a bad frame is dropped and counted, never fatal.
 
 use std::time::Duration;
 
 use firmware_bridge::frame::{self, Accumulator, Feed, MAX_FRAME};
-use firmware_bridge::{FirmwareToGateway, GatewayToFirmware, WheelCommand};
+use firmware_bridge::{FirmwareToGateway, GatewayToFirmware, WheelCommand, WheelCommand3};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::time::Instant;
 use tokio_serial::SerialPortBuilderExt;
 
-use crate::kinematics::WheelSpeeds;
+use crate::kinematics::WheelVec;
 use crate::transport::{Feedback, FeedbackDecoder, Transport};
 
 const BACKOFF_MIN: Duration = Duration::from_millis(50);
@@ -115,13 +116,19 @@ impl SerialTransport {
 impl Transport for SerialTransport {
     type Error = SerialError;
 
-    async fn send(&mut self, wheels: WheelSpeeds) -> Result<(), SerialError> {
+    async fn send(&mut self, wheels: WheelVec) -> Result<(), SerialError> {
         self.seq = self.seq.wrapping_add(1);
-        let msg = GatewayToFirmware::Command(WheelCommand {
-            seq: self.seq,
-            left: wheels.left as f32,
-            right: wheels.right as f32,
-        });
+        let msg = match *wheels {
+            [a, b, c] => GatewayToFirmware::Command3(WheelCommand3 {
+                seq: self.seq,
+                wheels: [a as f32, b as f32, c as f32],
+            }),
+            _ => GatewayToFirmware::Command(WheelCommand {
+                seq: self.seq,
+                left: wheels.first().copied().unwrap_or(0.0) as f32,
+                right: wheels.get(1).copied().unwrap_or(0.0) as f32,
+            }),
+        };
         let mut out = [0u8; MAX_FRAME];
         // Our own fixed-size message always fits MAX_FRAME; treat the impossible as a no-op.
         let Ok(n) = frame::encode(&msg, &mut out) else {

@@ -6,18 +6,17 @@ use std::future::Future;
 
 use firmware_bridge::{FirmwareToGateway, Status};
 
-use crate::kinematics::WheelSpeeds;
+use crate::kinematics::WheelVec;
 
 /// What comes back from the motor controller.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Feedback {
-    /// Absolute wheel angles [rad] (forward positive, unwrapped) at `time` [s] — the
-    /// firmware's clock when it reports one, else the host's.
+    /// Absolute wheel angles [rad] (unwrapped; a differential drive's left and right,
+    /// forward positive; an omni robot's wheels 0, 1, 2 as the motors turn) at `time` [s]
+    /// — the firmware's clock when it reports one, else the host's.
     Wheels {
-        /// Left wheel angle.
-        left: f64,
-        /// Right wheel angle.
-        right: f64,
+        /// Wheel angles, in wheel order.
+        angles: WheelVec,
         /// Sample time.
         time: f64,
     },
@@ -44,9 +43,8 @@ pub trait Transport: Send {
     /// Transport errors (I/O, a link that is down).
     type Error: std::error::Error + Send + Sync + 'static;
 
-    /// Sends wheel speed setpoints [rad/s].
-    fn send(&mut self, wheels: WheelSpeeds)
-        -> impl Future<Output = Result<(), Self::Error>> + Send;
+    /// Sends wheel speed setpoints [rad/s], one per wheel (two or three).
+    fn send(&mut self, wheels: WheelVec) -> impl Future<Output = Result<(), Self::Error>> + Send;
 
     /// Waits for the next feedback.
     fn recv(&mut self) -> impl Future<Output = Result<Feedback, Self::Error>> + Send;
@@ -56,12 +54,13 @@ pub trait Transport: Send {
 }
 
 /// Turns our firmware's messages into [`Feedback`]: unwraps the wrapping encoder counts
-/// and firmware clock, and converts counts to radians.
+/// (two wheels or three) and firmware clock, and converts counts to radians.
 #[derive(Debug, Clone)]
 pub struct FeedbackDecoder {
     rad_per_count: f64,
-    last: Option<(i32, i32, u32)>,
-    acc: (i64, i64, u64),
+    /// Counts (wheel count, counts), firmware time of the last report.
+    last: Option<(usize, [i32; 3], u32)>,
+    acc: ([i64; 3], u64),
 }
 
 impl FeedbackDecoder {
@@ -70,7 +69,7 @@ impl FeedbackDecoder {
         Self {
             rad_per_count: std::f64::consts::TAU / f64::from(counts_per_rev.max(1)),
             last: None,
-            acc: (0, 0, 0),
+            acc: ([0; 3], 0),
         }
     }
 
@@ -83,21 +82,27 @@ impl FeedbackDecoder {
     /// Converts one message.
     pub fn feed(&mut self, msg: FirmwareToGateway) -> Feedback {
         match msg {
-            FirmwareToGateway::Encoders(e) => {
-                if let Some((l, r, t)) = self.last {
-                    self.acc.0 += i64::from(e.left.wrapping_sub(l));
-                    self.acc.1 += i64::from(e.right.wrapping_sub(r));
-                    self.acc.2 += u64::from(e.time_us.wrapping_sub(t));
-                }
-                self.last = Some((e.left, e.right, e.time_us));
-                Feedback::Wheels {
-                    left: self.acc.0 as f64 * self.rad_per_count,
-                    right: self.acc.1 as f64 * self.rad_per_count,
-                    time: self.acc.2 as f64 * 1e-6,
-                }
-            }
+            FirmwareToGateway::Encoders(e) => self.encoders(2, [e.left, e.right, 0], e.time_us),
+            FirmwareToGateway::Encoders3(e) => self.encoders(3, e.counts, e.time_us),
             FirmwareToGateway::Status(s) => Feedback::Status(s),
             FirmwareToGateway::Heartbeat(_) => Feedback::Heartbeat,
+        }
+    }
+
+    fn encoders(&mut self, n: usize, counts: [i32; 3], time_us: u32) -> Feedback {
+        // A report with another number of wheels than the last one (firmware swapped)
+        // starts over from the accumulated angles, as after a reconnect.
+        if let Some((_, c0, t0)) = self.last.filter(|l| l.0 == n) {
+            for (a, (c, c0)) in self.acc.0.iter_mut().zip(counts.iter().zip(c0)) {
+                *a += i64::from(c.wrapping_sub(c0));
+            }
+            self.acc.1 += u64::from(time_us.wrapping_sub(t0));
+        }
+        self.last = Some((n, counts, time_us));
+        let angles = self.acc.0.map(|a| a as f64 * self.rad_per_count);
+        Feedback::Wheels {
+            angles: WheelVec::from_slice(&angles[..n]).unwrap_or(WheelVec::zeros(n)),
+            time: self.acc.1 as f64 * 1e-6,
         }
     }
 }

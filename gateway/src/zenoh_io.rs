@@ -96,8 +96,9 @@ pub async fn open(args: &ZenohArgs) -> Result<zenoh::Session, ZenohError> {
         .map_err(|e| ZenohError::Session(e.to_string()))
 }
 
-/// Forwards `cmd` samples into `tx` (decoding, dropping and logging bad payloads) and
-/// `odom` from `rx` to Zenoh, until the session closes or `rx` ends.
+/// Forwards `cmd` samples into `tx` (decoding as [`proto::OmniCmd`], so a unicycle command
+/// arrives with `vy = 0`; dropping and logging bad payloads) and `odom` from `rx` to
+/// Zenoh, until the session closes or `rx` ends.
 ///
 /// # Errors
 /// [`ZenohError`] if a declaration fails.
@@ -105,7 +106,7 @@ pub async fn bridge(
     session: &zenoh::Session,
     fleet: &str,
     robot: u32,
-    tx: mpsc::Sender<proto::Cmd>,
+    tx: mpsc::Sender<proto::OmniCmd>,
     mut rx: mpsc::Receiver<proto::Odom>,
 ) -> Result<(), ZenohError> {
     let serr = |e: zenoh::Error| ZenohError::Session(e.to_string());
@@ -121,7 +122,7 @@ pub async fn bridge(
         tokio::select! {
             s = sub.recv_async() => {
                 let Ok(s) = s else { return Ok(()) };
-                match proto::decode::<proto::Cmd>(&s.payload().to_bytes()) {
+                match proto::decode::<proto::OmniCmd>(&s.payload().to_bytes()) {
                     Ok(c) => { if tx.send(c).await.is_err() { return Ok(()) } }
                     Err(e) => {
                         bad += 1;

@@ -69,7 +69,8 @@ async fn odrive_gets_set_input_vel_in_turns_per_second_and_estimates_become_whee
     let one = WheelSpeeds {
         left: 1.0,
         right: 1.0,
-    };
+    }
+    .into();
     // Nothing heard from the axes yet: nothing is armed, both setpoints are zero.
     tr.send(one).await.expect("send");
     for n in [0u8, 1] {
@@ -165,9 +166,10 @@ async fn odrive_gets_set_input_vel_in_turns_per_second_and_estimates_become_whee
         .await
         .expect("feedback")
         .expect("ok");
-    let Feedback::Wheels { left, right, .. } = fb else {
+    let Feedback::Wheels { angles, .. } = fb else {
         panic!("{fb:?}")
     };
+    let (left, right) = (angles[0], angles[1]);
     let tau = std::f64::consts::TAU;
     assert!(
         (left - tau).abs() < 1e-6 && (right - tau).abs() < 1e-6,

@@ -23,7 +23,7 @@ fn stops_within_the_timeout_plus_one_period_and_resumes() {
         let t = core.tick(now);
         if let Some(TimeoutEvent::Stopped { .. }) = t.event {
             assert_eq!(t.twist, (0.0, 0.0));
-            assert_eq!(t.wheels.left, 0.0);
+            assert_eq!(t.wheels[0], 0.0);
             stopped_at = Some(now);
         } else {
             assert_eq!(t.twist, (0.2, 0.5), "at {now}");
@@ -146,7 +146,7 @@ fn an_estop_or_a_motor_fault_stops_at_once_holds_against_commands_and_resumes_fr
     );
     let held = run_to(&mut core, 61);
     assert_eq!(
-        (held.twist, held.wheels.left, held.wheels.right),
+        (held.twist, held.wheels[0], held.wheels[1]),
         ((0.0, 0.0), 0.0, 0.0)
     );
     assert!(held.held && core.estopped());

@@ -8,17 +8,17 @@ use tubefleet_gateway::kinematics::{DiffDrive, SpeedLimiter};
 use tubefleet_gateway::odometry::Odometry;
 
 fn kin(extra: &str) -> DiffDrive {
-    DiffDrive::new(&common::config(extra).wheels)
+    DiffDrive::new(&common::diff_wheels(&common::config(extra)))
 }
 
 #[test]
 fn twist_to_wheels_to_twist_round_trips() {
     for k in [kin(""), {
-        let mut c = common::config("");
-        c.wheels.left_radius_multiplier = 1.02;
-        c.wheels.right_radius_multiplier = 0.97;
-        c.wheels.separation_multiplier = 1.05;
-        DiffDrive::new(&c.wheels)
+        let mut w = common::diff_wheels(&common::config(""));
+        w.left_radius_multiplier = 1.02;
+        w.right_radius_multiplier = 0.97;
+        w.separation_multiplier = 1.05;
+        DiffDrive::new(&w)
     }] {
         for &(v, w) in &[
             (0.0, 0.0),

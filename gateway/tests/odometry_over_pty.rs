@@ -27,7 +27,7 @@ struct Outcome {
 async fn drive(cfg: Config) -> Outcome {
     let sim = loopback::spawn_pty(&cfg).expect("pseudo-terminal");
     let path = sim.path.clone().expect("pty path").display().to_string();
-    let transport = SerialTransport::new(path, 115_200, cfg.wheels.encoder_resolution);
+    let transport = SerialTransport::new(path, 115_200, cfg.wheels.encoder_resolution());
     let (cmd_tx, cmd_rx) = mpsc::channel(16);
     let (odom_tx, mut odom_rx) = mpsc::channel(4096);
     let gcfg = cfg.clone();

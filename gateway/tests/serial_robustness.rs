@@ -59,7 +59,7 @@ async fn garbage_bit_errors_and_truncation_are_dropped_and_good_frames_decode() 
     let mut wheels = Vec::new();
     while wheels.len() < 2 {
         match tokio::time::timeout(Duration::from_secs(5), tr.recv()).await {
-            Ok(Ok(Feedback::Wheels { left, right, .. })) => wheels.push((left, right)),
+            Ok(Ok(Feedback::Wheels { angles, .. })) => wheels.push((angles[0], angles[1])),
             Ok(Ok(_)) => {}
             Ok(Err(e)) => panic!("transport error: {e}"),
             Err(_) => panic!("timed out; got {wheels:?}, dropped {}", tr.dropped()),

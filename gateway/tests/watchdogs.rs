@@ -49,7 +49,7 @@ fn start_gateway(
     mpsc::Sender<tubefleet_proto::Cmd>,
     tokio::task::JoinHandle<()>,
 ) {
-    let transport = SerialTransport::new(path, 115_200, cfg.wheels.encoder_resolution);
+    let transport = SerialTransport::new(path, 115_200, cfg.wheels.encoder_resolution());
     let (cmd_tx, cmd_rx) = mpsc::channel(16);
     let (odom_tx, mut odom_rx) = mpsc::channel(64);
     let cfg = cfg.clone();

@@ -80,6 +80,7 @@ pub fn check_stream(data: &[u8]) {
 
     let node = first & 0x3F;
     let mut dec = FirmwareDecoder::new(node);
+    let mut dec3 = FirmwareDecoder::three_wheels(node);
     for f in rest.chunks(10) {
         if f.len() < 2 {
             continue;
@@ -88,6 +89,7 @@ pub fn check_stream(data: &[u8]) {
         let len = (f.len() - 2).min(8);
         let frame = CanFrame::new(id, &f[2..2 + len]).expect("11-bit id, at most 8 bytes");
         let _ = dec.decode(&frame);
+        let _ = dec3.decode(&frame);
         let _ = decode_to_firmware(node, &frame);
         let _ = odrive::decode_from_odrive(node, &frame);
         let _ = odrive::decode_to_odrive(node, &frame);

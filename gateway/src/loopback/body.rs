@@ -1,16 +1,22 @@
-//! The simulated robot: first-order wheel dynamics, encoder quantisation, and the unicycle
-//! body with the scenario's bounded additive disturbance.
+//! The simulated robot: first-order wheel dynamics, encoder quantisation, and the body
+//! (a unicycle for a differential drive, or a three-wheel omni robot) with the scenario's
+//! bounded additive disturbance.
 //!
-//! - Wheels: `dω/dt = (ω_set − ω)/τ`, integrated exactly over each step (speed and angle).
-//!   A wheel commanded to zero whose speed falls below 1 mrad/s is held at zero (the motor
-//!   controller's velocity loop holds a standstill).
+//! - Wheels (two or three): `dω/dt = (ω_set − ω)/τ`, integrated exactly over each step
+//!   (speed and angle). A wheel commanded to zero whose speed falls below 1 mrad/s is held
+//!   at zero (the motor controller's velocity loop holds a standstill).
 //! - Encoders: `floor(angle · counts_per_rev / 2π)`, reported as wrapping i32.
-//! - Body: exact arc per step from the true wheel travel; then, every period `h` of
-//!   simulated time, `x += d` with each component of `d` uniform in [−w̄, w̄] (SplitMix64
-//!   seeded by `(seed, robot)`, the same generator as the agent's simulator).
+//! - Body: per step, from the true wheel travel, the exact arc (differential drive) or the
+//!   exact constant-body-twist motion through the inverse kinematics (omni,
+//!   [`crate::odometry::integrate_body`]); then, every period `h` of simulated time,
+//!   `x += d` with each component of `d` uniform in [−w̄, w̄] (SplitMix64 seeded by
+//!   `(seed, robot)`, the same generator as the agent's simulator).
+//!
+//! Wheel speeds and angles are motor-side (what the motor controller sees, after the
+//! omni wheels' `directions`), so the body takes the setpoints the firmware tracks.
 
-use crate::kinematics::DiffDrive;
-use crate::odometry::wrap_angle;
+use crate::kinematics::{Kinematics, WheelVec};
+use crate::odometry::{integrate_body, wrap_angle};
 
 /// Bounded uniform disturbance, SplitMix64 from `(seed, robot)`.
 #[derive(Debug, Clone)]
@@ -55,11 +61,11 @@ impl Disturbance {
 /// Simulated robot body and wheels.
 #[derive(Debug, Clone)]
 pub struct Body {
-    kin: DiffDrive,
+    kin: Kinematics,
     tau: f64,
     counts_per_rev: f64,
-    speed: [f64; 2],
-    angle: [f64; 2],
+    speed: WheelVec,
+    angle: WheelVec,
     pose: [f64; 3],
     disturbance: Disturbance,
     h: f64,
@@ -70,19 +76,20 @@ pub struct Body {
 impl Body {
     /// A body at `start`, wheel time constant `tau` [s], disturbance every `h` [s].
     pub fn new(
-        kin: DiffDrive,
+        kin: impl Into<Kinematics>,
         tau: f64,
         counts_per_rev: u32,
         start: [f64; 3],
         disturbance: Disturbance,
         h: f64,
     ) -> Self {
+        let kin = kin.into();
         Self {
             kin,
             tau,
             counts_per_rev: f64::from(counts_per_rev),
-            speed: [0.0; 2],
-            angle: [0.0; 2],
+            speed: WheelVec::zeros(kin.count()),
+            angle: WheelVec::zeros(kin.count()),
             pose: start,
             disturbance,
             h,
@@ -91,38 +98,53 @@ impl Body {
         }
     }
 
-    /// Advances by `dt` [s] tracking wheel setpoints [rad/s].
-    pub fn step(&mut self, dt: f64, setpoint: [f64; 2]) {
+    /// Advances by `dt` [s] tracking wheel setpoints [rad/s] (one per wheel; missing
+    /// entries are zero).
+    pub fn step(&mut self, dt: f64, setpoint: &[f64]) {
         if dt <= 0.0 {
             return;
         }
         let a = (-dt / self.tau).exp();
-        let mut travel = [0.0; 2];
-        for i in 0..2 {
-            let (w0, ws) = (self.speed[i], setpoint[i]);
+        let n = self.kin.count();
+        let mut travel = [0.0; 3];
+        let mut speed = [0.0; 3];
+        let mut angle = [0.0; 3];
+        for i in 0..n {
+            let (w0, ws) = (self.speed[i], setpoint.get(i).copied().unwrap_or(0.0));
             let dphi = ws * dt + (w0 - ws) * self.tau * (1.0 - a);
-            self.angle[i] += dphi;
+            angle[i] = self.angle[i] + dphi;
             travel[i] = dphi;
             let mut w = ws + (w0 - ws) * a;
             if ws == 0.0 && w.abs() < 1e-3 {
                 w = 0.0;
             }
-            self.speed[i] = w;
+            speed[i] = w;
         }
-        let dl = travel[0] * self.kin.left_radius;
-        let dr = travel[1] * self.kin.right_radius;
-        let ds = (dl + dr) / 2.0;
-        let dth = (dr - dl) / self.kin.separation;
-        let th = self.pose[2];
-        if dth.abs() < 1e-9 {
-            self.pose[0] += ds * (th + dth / 2.0).cos();
-            self.pose[1] += ds * (th + dth / 2.0).sin();
-        } else {
-            let r = ds / dth;
-            self.pose[0] += r * ((th + dth).sin() - th.sin());
-            self.pose[1] -= r * ((th + dth).cos() - th.cos());
+        let pack = |v: [f64; 3]| WheelVec::from_slice(&v[..n]).unwrap_or(WheelVec::zeros(n));
+        self.angle = pack(angle);
+        self.speed = pack(speed);
+        match self.kin {
+            Kinematics::Diff(k) => {
+                let dl = travel[0] * k.left_radius;
+                let dr = travel[1] * k.right_radius;
+                let ds = (dl + dr) / 2.0;
+                let dth = (dr - dl) / k.separation;
+                let th = self.pose[2];
+                if dth.abs() < 1e-9 {
+                    self.pose[0] += ds * (th + dth / 2.0).cos();
+                    self.pose[1] += ds * (th + dth / 2.0).sin();
+                } else {
+                    let r = ds / dth;
+                    self.pose[0] += r * ((th + dth).sin() - th.sin());
+                    self.pose[1] -= r * ((th + dth).cos() - th.cos());
+                }
+                self.pose[2] = wrap_angle(th + dth);
+            }
+            Kinematics::Omni3(k) => {
+                let (dx, dy, dth) = k.twist(travel);
+                self.pose = integrate_body(self.pose, dx, dy, dth);
+            }
         }
-        self.pose[2] = wrap_angle(th + dth);
         self.time += dt;
         self.since += dt;
         while self.since >= self.h {
@@ -140,13 +162,18 @@ impl Body {
     }
 
     /// True wheel speeds [rad/s].
-    pub fn wheel_speeds(&self) -> [f64; 2] {
+    pub fn wheel_speeds(&self) -> WheelVec {
         self.speed
     }
 
     /// True wheel angles [rad].
-    pub fn wheel_angles(&self) -> [f64; 2] {
+    pub fn wheel_angles(&self) -> WheelVec {
         self.angle
+    }
+
+    /// Kinematics of the body.
+    pub fn kinematics(&self) -> Kinematics {
+        self.kin
     }
 
     /// Simulated time [s].
@@ -154,9 +181,9 @@ impl Body {
         self.time
     }
 
-    /// Quantised encoder counts (wrapping).
-    pub fn encoder_counts(&self) -> [i32; 2] {
-        let q = |a: f64| ((a / std::f64::consts::TAU * self.counts_per_rev).floor() as i64) as i32;
-        [q(self.angle[0]), q(self.angle[1])]
+    /// Quantised encoder counts (wrapping), one per wheel.
+    pub fn encoder_counts(&self) -> Vec<i32> {
+        let q = |a: &f64| ((a / std::f64::consts::TAU * self.counts_per_rev).floor() as i64) as i32;
+        self.angle.iter().map(q).collect()
     }
 }

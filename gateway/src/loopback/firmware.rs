@@ -1,13 +1,19 @@
 //! The simulated motor-controller firmware: the real [`firmware_bridge`] watchdog and
-//! framing, byte for byte what a microcontroller would run.
+//! framing, byte for byte what a microcontroller would run, for two wheels or three
+//! (`Command3` / `Encoders3`).
 
 use firmware_bridge::frame::{self, Accumulator, Feed, MAX_FRAME};
 use firmware_bridge::watchdog::{CommandOutcome, CommandWatchdog};
-use firmware_bridge::{EncoderReport, FirmwareState, FirmwareToGateway, GatewayToFirmware, Status};
+use firmware_bridge::{
+    EncoderReport, EncoderReport3, FirmwareState, FirmwareToGateway, GatewayToFirmware, Status,
+};
+
+use crate::kinematics::WheelVec;
 
 /// Firmware logic independent of the byte transport.
 #[derive(Debug, Clone)]
 pub struct SimFirmware {
+    wheels: usize,
     watchdog: CommandWatchdog,
     acc: Accumulator<128>,
     report_seq: u16,
@@ -16,9 +22,16 @@ pub struct SimFirmware {
 }
 
 impl SimFirmware {
-    /// Firmware with watchdog `timeout_s` and speed limit `max_speed` [rad/s].
+    /// Two-wheel firmware with watchdog `timeout_s` and speed limit `max_speed` [rad/s].
     pub fn new(timeout_s: f64, max_speed: f64) -> Self {
+        Self::with_wheels(timeout_s, max_speed, 2)
+    }
+
+    /// Firmware for `wheels` wheels (2 or 3): it reports `Encoders3` for three. It takes
+    /// either command (a two-wheel command leaves wheel 2 at zero), as one watchdog.
+    pub fn with_wheels(timeout_s: f64, max_speed: f64, wheels: usize) -> Self {
         Self {
+            wheels: if wheels == 3 { 3 } else { 2 },
             watchdog: CommandWatchdog::new((timeout_s * 1e6) as u32, max_speed as f32),
             acc: Accumulator::new(),
             report_seq: 0,
@@ -32,6 +45,12 @@ impl SimFirmware {
         match msg {
             GatewayToFirmware::Command(c) => {
                 let o = self.watchdog.on_command(now_us, &c);
+                if !matches!(o, CommandOutcome::Stale | CommandOutcome::Invalid) {
+                    self.commands += 1;
+                }
+            }
+            GatewayToFirmware::Command3(c) => {
+                let o = self.watchdog.on_command3(now_us, &c);
                 if !matches!(o, CommandOutcome::Stale | CommandOutcome::Invalid) {
                     self.commands += 1;
                 }
@@ -59,26 +78,40 @@ impl SimFirmware {
         }
     }
 
-    /// Wheel setpoint now [rad/s] (zero when the watchdog has stopped the wheels).
-    pub fn setpoint(&mut self, now_us: u32) -> [f64; 2] {
-        let s = self.watchdog.poll(now_us);
-        [f64::from(s.left), f64::from(s.right)]
+    /// Wheel setpoints now [rad/s], one per wheel (zero when the watchdog has stopped
+    /// the wheels).
+    pub fn setpoint(&mut self, now_us: u32) -> WheelVec {
+        let s = self.watchdog.poll_wheels(now_us).map(f64::from);
+        if self.wheels == 3 {
+            WheelVec::three(s)
+        } else {
+            WheelVec::two(s[0], s[1])
+        }
     }
 
-    /// The encoder report for `counts`, plus a status message when the state changed or
-    /// every 50th report.
+    /// The encoder report for `counts` (one per wheel; missing ones read 0), plus a status
+    /// message when the state changed or every 50th report.
     pub fn reports(
         &mut self,
         now_us: u32,
-        counts: [i32; 2],
+        counts: &[i32],
     ) -> (FirmwareToGateway, Option<FirmwareToGateway>) {
         self.report_seq = self.report_seq.wrapping_add(1);
-        let enc = FirmwareToGateway::Encoders(EncoderReport {
-            seq: self.report_seq,
-            time_us: now_us,
-            left: counts[0],
-            right: counts[1],
-        });
+        let c = |i: usize| counts.get(i).copied().unwrap_or(0);
+        let enc = if self.wheels == 3 {
+            FirmwareToGateway::Encoders3(EncoderReport3 {
+                seq: self.report_seq,
+                time_us: now_us,
+                counts: [c(0), c(1), c(2)],
+            })
+        } else {
+            FirmwareToGateway::Encoders(EncoderReport {
+                seq: self.report_seq,
+                time_us: now_us,
+                left: c(0),
+                right: c(1),
+            })
+        };
         let state = self.watchdog.state();
         let status = (state != self.last_state || self.report_seq % 50 == 0)
             .then(|| FirmwareToGateway::Status(self.watchdog.status()));

@@ -1,12 +1,13 @@
 //! Loopback simulator: stands in for the motor controller and the robot body.
 //!
 //! It runs the [`firmware_bridge`] watchdog and protocol ([`SimFirmware`]), first-order
-//! wheel dynamics, encoder quantisation and the disturbed unicycle body ([`Body`]), in real
-//! time, and speaks the same bytes as firmware:
+//! wheel dynamics, encoder quantisation and the disturbed body ([`Body`]: a unicycle for
+//! `wheels.kind = "diff"`, a three-wheel omni robot for `"omni3"`), in real time, and
+//! speaks the same bytes as firmware:
 //! - over a pseudo-terminal ([`spawn_pty`]): the gateway opens the slave path as a serial
 //!   device, exactly as on a robot;
-//! - over the in-memory CAN bus ([`spawn_can`]) with our CAN mapping, or as two ODrive
-//!   axes speaking CANSimple ([`spawn_odrive`]).
+//! - over the in-memory CAN bus ([`spawn_can`]) with our CAN mapping, or as one ODrive
+//!   axis per wheel speaking CANSimple ([`spawn_odrive`], [`spawn_odrive_axes`]).
 //!
 //! The true state is published on a [`tokio::sync::watch`] channel ([`Snapshot`]); the
 //! `gateway` binary forwards it to Zenoh `truth`.
@@ -33,7 +34,7 @@ use tokio::time::{Instant, MissedTickBehavior};
 
 use crate::can::{CanBus, MemPort};
 use crate::config::Config;
-use crate::kinematics::DiffDrive;
+use crate::kinematics::{Kinematics, WheelVec};
 
 /// What the simulator is doing, published every firmware period.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,12 +43,12 @@ pub struct Snapshot {
     pub time: f64,
     /// True pose [m, m, rad].
     pub pose: [f64; 3],
-    /// True wheel speeds [rad/s].
-    pub wheel_speeds: [f64; 2],
-    /// Firmware setpoint [rad/s].
-    pub setpoint: [f64; 2],
-    /// True wheel angles [rad].
-    pub wheel_angles: [f64; 2],
+    /// True wheel speeds [rad/s], one per wheel.
+    pub wheel_speeds: WheelVec,
+    /// Firmware setpoint [rad/s], one per wheel.
+    pub setpoint: WheelVec,
+    /// True wheel angles [rad], one per wheel.
+    pub wheel_angles: WheelVec,
     /// Firmware state.
     pub state: FirmwareState,
     /// Commands accepted so far.
@@ -74,8 +75,8 @@ enum SimControl {
 }
 
 impl Loopback {
-    /// Raises ODrive Axis_Error bits `code` on wheel `axis` (0 left, 1 right), which disarms
-    /// it. False if this simulator is not an ODrive pair or has stopped.
+    /// Raises ODrive Axis_Error bits `code` on wheel `axis` (0 left, 1 right; omni: 0–2),
+    /// which disarms it. False if this simulator is not ODrive axes or has stopped.
     pub fn inject_odrive_error(&self, axis: usize, code: u32) -> bool {
         self.control
             .as_ref()
@@ -83,7 +84,7 @@ impl Loopback {
     }
 
     /// Clears wheel `axis`'s errors as an operator does on the drive (odrivetool); the
-    /// axis stays IDLE. False if this simulator is not an ODrive pair or has stopped.
+    /// axis stays IDLE. False if this simulator is not ODrive axes or has stopped.
     pub fn operator_clear_odrive(&self, axis: usize) -> bool {
         self.control
             .as_ref()
@@ -106,9 +107,9 @@ impl Drop for Loopback {
 pub fn body_of(cfg: &Config) -> Body {
     let lb = &cfg.loopback;
     Body::new(
-        DiffDrive::new(&cfg.wheels),
+        Kinematics::new(&cfg.wheels),
         lb.wheel_time_constant,
-        cfg.wheels.encoder_resolution,
+        cfg.wheels.encoder_resolution(),
         lb.start,
         Disturbance::new(lb.seed, cfg.robot, lb.disturbance),
         lb.dt,
@@ -130,7 +131,11 @@ impl Core {
         let now = Instant::now();
         Self {
             body: body_of(cfg),
-            fw: SimFirmware::new(cfg.loopback.firmware_timeout, cfg.loopback.max_wheel_speed),
+            fw: SimFirmware::with_wheels(
+                cfg.loopback.firmware_timeout,
+                cfg.loopback.max_wheel_speed,
+                cfg.wheels.count(),
+            ),
             t0: now,
             last: now,
         }
@@ -153,7 +158,7 @@ impl Core {
                 .wrapping_sub((left * 1e6) as u32)
                 .wrapping_add((dt * 1e6) as u32);
             let sp = self.fw.setpoint(t_us);
-            self.body.step(dt, sp);
+            self.body.step(dt, &sp);
             left -= dt;
         }
     }
@@ -249,7 +254,7 @@ async fn run_pty(
             _ = tick.tick() => {
                 core.advance();
                 let now = core.now_us();
-                let (enc, status) = core.fw.reports(now, core.body.encoder_counts());
+                let (enc, status) = core.fw.reports(now, &core.body.encoder_counts());
                 let mut out = [0u8; MAX_FRAME];
                 for m in std::iter::once(enc).chain(status) {
                     let n = SimFirmware::frame(&m, &mut out);
@@ -284,9 +289,9 @@ pub fn spawn_can(cfg: &Config, mut port: MemPort, node: u8) -> Loopback {
                 _ = tick.tick() => {
                     core.advance();
                     let now = core.now_us();
-                    let (enc, status) = core.fw.reports(now, core.body.encoder_counts());
+                    let (enc, status) = core.fw.reports(now, &core.body.encoder_counts());
                     for m in std::iter::once(enc).chain(status) {
-                        let mut frames = [fcan::CanFrame::default(); 2];
+                        let mut frames = [fcan::CanFrame::default(); fcan::MAX_FRAMES];
                         if let Ok(n) = fcan::encode_from_firmware(node, &m, &mut frames) {
                             for f in &frames[..n] {
                                 let _ = port.send(f).await;
@@ -306,15 +311,25 @@ pub fn spawn_can(cfg: &Config, mut port: MemPort, node: u8) -> Loopback {
     }
 }
 
-/// Starts two simulated ODrive axes (left, right) on an in-memory CAN bus port.
-pub fn spawn_odrive(cfg: &Config, mut port: MemPort, left: (u8, i8), right: (u8, i8)) -> Loopback {
+/// Starts two simulated ODrive axes (left, right: node id, ±1 mounting sign) on an
+/// in-memory CAN bus port.
+pub fn spawn_odrive(cfg: &Config, port: MemPort, left: (u8, i8), right: (u8, i8)) -> Loopback {
+    spawn_odrive_axes(cfg, port, &[left, right])
+}
+
+/// Starts one simulated ODrive axis per wheel (node id, ±1 mounting sign; in wheel order,
+/// as many as the configuration has wheels) on an in-memory CAN bus port. An omni robot's
+/// axes have sign 1: its wheel signs are `wheels.directions`, in the kinematics.
+pub fn spawn_odrive_axes(cfg: &Config, mut port: MemPort, wheels: &[(u8, i8)]) -> Loopback {
     let mut core = Core::new(cfg);
     let timeout = cfg.loopback.firmware_timeout;
-    let counts = f64::from(cfg.wheels.encoder_resolution);
-    let mut axes = [
-        SimAxis::new(left.0, f64::from(left.1), timeout),
-        SimAxis::new(right.0, f64::from(right.1), timeout),
-    ];
+    let counts = f64::from(cfg.wheels.encoder_resolution());
+    let n = cfg.wheels.count();
+    let mut axes: Vec<SimAxis> = wheels
+        .iter()
+        .take(n)
+        .map(|&(node, dir)| SimAxis::new(node, f64::from(dir), timeout))
+        .collect();
     let mut snap = core.snapshot();
     snap.state = FirmwareState::Idle;
     let (tx, rx) = watch::channel(snap);
@@ -324,8 +339,8 @@ pub fn spawn_odrive(cfg: &Config, mut port: MemPort, left: (u8, i8), right: (u8,
     let task = tokio::spawn(async move {
         let mut tick = tokio::time::interval(period);
         tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
-        let mut n: u64 = 0;
-        let mut sp = [0.0; 2];
+        let mut ticks: u64 = 0;
+        let mut sp = WheelVec::zeros(n);
         let mut planned = planned_fault;
         loop {
             tokio::select! {
@@ -349,7 +364,7 @@ pub fn spawn_odrive(cfg: &Config, mut port: MemPort, left: (u8, i8), right: (u8,
                     }
                     // The drive stops driving the wheel at once.
                     let now = core.t0.elapsed().as_secs_f64();
-                    sp = [axes[0].setpoint(now), axes[1].setpoint(now)];
+                    sp = setpoints(&mut axes, now, n);
                 }
                 _ = tick.tick() => {
                     advance_with(&mut core, &sp);
@@ -361,15 +376,15 @@ pub fn spawn_odrive(cfg: &Config, mut port: MemPort, left: (u8, i8), right: (u8,
                             a.inject(f.code);
                         }
                     }
-                    sp = [axes[0].setpoint(now), axes[1].setpoint(now)];
-                    n += 1;
+                    sp = setpoints(&mut axes, now, n);
+                    ticks += 1;
                     let ang = core.body.wheel_angles();
                     let spd = core.body.wheel_speeds();
                     for (i, a) in axes.iter().enumerate() {
                         if let Some(f) = a.estimates(ang[i], spd[i], counts) {
                             let _ = port.send(&f).await;
                         }
-                        if n % 10 == 0 {
+                        if ticks % 10 == 0 {
                             if let Some(f) = a.heartbeat() {
                                 let _ = port.send(&f).await;
                             }
@@ -398,14 +413,23 @@ pub fn spawn_odrive(cfg: &Config, mut port: MemPort, left: (u8, i8), right: (u8,
     }
 }
 
+/// The axes' setpoints now, one per wheel (a wheel without an axis stands still).
+fn setpoints(axes: &mut [SimAxis], now: f64, n: usize) -> WheelVec {
+    let mut sp = [0.0; 3];
+    for (s, a) in sp.iter_mut().zip(axes.iter_mut()) {
+        *s = a.setpoint(now);
+    }
+    WheelVec::from_slice(&sp[..n]).unwrap_or(WheelVec::zeros(n))
+}
+
 /// Advances physics to now with fixed setpoints (the ODrive axes are polled per tick).
-fn advance_with(core: &mut Core, sp: &[f64; 2]) {
+fn advance_with(core: &mut Core, sp: &[f64]) {
     let now = Instant::now();
     let mut left = (now - core.last).as_secs_f64();
     core.last = now;
     while left > 0.0 {
         let dt = left.min(SUBSTEP);
-        core.body.step(dt, *sp);
+        core.body.step(dt, sp);
         left -= dt;
     }
 }
