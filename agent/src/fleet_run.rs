@@ -98,6 +98,9 @@ pub enum RunError {
     /// Output folder.
     #[error("output folder {0}: {1}")]
     Out(PathBuf, std::io::Error),
+    /// The scenario's robot model cannot be driven over the network yet.
+    #[error("model = \"{0}\" runs in `fleet sim` only: the command to the gateway carries (v, omega), no lateral speed")]
+    ModelNotNetworked(&'static str),
 }
 
 #[derive(Default)]
@@ -278,6 +281,9 @@ async fn subscribe(
 /// # Errors
 /// [`RunError`] when a binary is missing, a child cannot start or Zenoh fails.
 pub async fn run(s: &Scenario, opts: &RunOptions) -> Result<(SimResult, NetworkFigures), RunError> {
+    if s.model != crate::scenario::ModelName::Unicycle {
+        return Err(RunError::ModelNotNetworked(s.robot_model().name()));
+    }
     let agent_bin = opts.bin_dir.join("agent");
     let gateway_bin = opts.bin_dir.join("gateway");
     let loopback_bin = opts.bin_dir.join("loopback");
@@ -403,7 +409,7 @@ fn tick_record(k: u64, dt: f64, robot: u32, p: Pose2, st: Option<&Status>) -> Ti
         t: k as f64 * dt,
         robot,
         x: [p.x, p.y, p.theta],
-        u: st.map_or([0.0, 0.0], |st| [st.v, st.omega]),
+        u: st.map_or([0.0; 3], |st| [st.v, st.omega, 0.0]),
         stage1_ms: st.map_or(f64::NAN, |st| f64::from(st.stage1_ms)),
         stage2_ms: st.map_or(f64::NAN, |st| f64::from(st.stage2_ms)),
         status: match st {

@@ -267,8 +267,11 @@ pub(crate) fn goals(s: &Scenario, ns: u64) -> Value {
 /// tube exists for it (the controller would not have run).
 pub(crate) fn tube_radius(s: &Scenario) -> Option<f64> {
     match s.controller {
-        ControllerKind::DiDtmpc => Tube::design(s.disturbance, s.dt, s.v_bounds[1], s.integrator)
+        ControllerKind::DiDtmpc => s
+            .controller_config()
+            .build()
             .ok()
+            .and_then(|c| Tube::for_config(&c).ok())
             .map(|t| t.r_p),
         ControllerKind::Dmpc => Some(0.0),
     }

@@ -5,7 +5,7 @@
 
 use crate::scenario::Scenario;
 use crate::sim::TickRecord;
-use tubefleet_mpc::model::{step, wrap_angle, Input, Integrator, State};
+use tubefleet_mpc::model::{wrap_angle, Input, Integrator, RobotModel, State};
 use tubefleet_mpc::TickStatus;
 
 use serde::Serialize;
@@ -184,6 +184,8 @@ pub fn evaluate(s: &Scenario, records: &[TickRecord], final_states: &[(u32, Stat
     let mut robots = Vec::with_capacity(s.robots.len());
     let mut min_obstacle_clearance_samples = f64::INFINITY;
     let mut max_input_violation: f64 = 0.0;
+    let model = s.robot_model();
+    let u_set = model.input_set(s.v_bounds, s.omega_bounds);
     for spec in &s.robots {
         let mut samples: Vec<(f64, State)> = records
             .iter()
@@ -208,16 +210,15 @@ pub fn evaluate(s: &Scenario, records: &[TickRecord], final_states: &[(u32, Stat
             let e = [r.x[0] - g[0], r.x[1] - g[1], wrap_angle(r.x[2] - g[2])];
             cost += s.q[0] * e[0] * e[0] + s.q[1] * e[1] * e[1] + s.q[2] * e[2] * e[2];
             cost += s.r[0] * r.u[0] * r.u[0] + s.r[1] * r.u[1] * r.u[1];
+            if let RobotModel::Omni3(_) = model {
+                // The translational weight is isotropic (`r[0]` on v_y too).
+                cost += s.r[0] * r.u[2] * r.u[2];
+            }
             if matches!(r.status, TickStatus::Fallback(_)) {
                 fallback_ticks += 1;
             }
-            let vb = s.v_bounds;
-            let wb = s.omega_bounds;
-            max_input_violation = max_input_violation
-                .max(vb[0] - r.u[0])
-                .max(r.u[0] - vb[1])
-                .max(wb[0] - r.u[1])
-                .max(r.u[1] - wb[1]);
+            // The bounds, and an omni robot's wheel-speed rows.
+            max_input_violation = max_input_violation.max(u_set.violation(&r.u));
         }
         for (_, x) in &samples {
             for o in &s.obstacles {
@@ -288,6 +289,7 @@ pub fn arcs(
     let ticks = records.iter().map(|r| r.k + 1).max().unwrap_or(0) as usize;
     let len = ticks * ARC_POINTS + 1;
     let h = s.dt / ARC_POINTS as f64;
+    let model = s.robot_model();
     let mut out = std::collections::BTreeMap::new();
     for spec in &s.robots {
         let mut at: Vec<Option<(State, Input)>> = vec![None; ticks + 1];
@@ -310,7 +312,7 @@ pub fn arcs(
             let Some(next) = next else { continue };
             let mut sub = [x; ARC_POINTS + 1];
             for i in 0..ARC_POINTS {
-                sub[i + 1] = step(&sub[i], &u, h, Integrator::Rk4);
+                sub[i + 1] = model.step(&sub[i], &u, h, Integrator::Rk4);
             }
             let end = sub[ARC_POINTS];
             let res = [
@@ -379,6 +381,7 @@ pub fn continuous(
 mod tests {
     use super::*;
     use crate::scenario::Scenario;
+    use tubefleet_mpc::model::step;
     use tubefleet_mpc::TickStatus;
 
     fn one_robot(obstacle_y: f64) -> Scenario {
@@ -432,7 +435,7 @@ goal = [2.0, 0.0, 0.0]
         let w = std::f64::consts::PI / 0.2;
         let x0 = [0.0, -0.1, 0.0];
         let x1 = step(&x0, &[v, w], 0.2, Integrator::Rk4);
-        let records = [rec(0, x0, [v, w]), rec(1, x1, [0.0, 0.0])];
+        let records = [rec(0, x0, [v, w, 0.0]), rec(1, x1, [0.0; 3])];
         let m = evaluate(&s, &records, &[(1, x1)]);
         // The arc swings out east to (0.1, 0) between the samples; the grid follows it.
         assert!(m.min_obstacle_clearance <= m.min_obstacle_clearance_samples);
@@ -451,7 +454,7 @@ goal = [2.0, 0.0, 0.0]
         let s = one_robot(0.12);
         let x0 = [-0.2, 0.0, 0.0];
         let x1 = [0.2, 0.0, 0.0];
-        let records = [rec(0, x0, [2.0, 0.0]), rec(1, x1, [0.0, 0.0])];
+        let records = [rec(0, x0, [2.0, 0.0, 0.0]), rec(1, x1, [0.0; 3])];
         let m = evaluate(&s, &records, &[(1, x1)]);
         assert!((m.min_obstacle_clearance_samples - (0.2f64.hypot(0.12) - 0.1)).abs() < 1e-9);
         assert!(

@@ -78,7 +78,7 @@ impl NeighbourRules {
         Self {
             horizon: s.horizon,
             dt: s.dt,
-            v_max: s.v_bounds[1].max(-s.v_bounds[0]),
+            v_max: s.max_speed(),
             stale_after: 5,
             stop_after,
             gone_hold: (60.0 / s.dt).ceil() as u64,
@@ -221,7 +221,7 @@ impl NeighbourTable {
         let states = msg.states();
         let plan = Plan {
             k: msg.k,
-            inputs: vec![[0.0, 0.0]; states.len().saturating_sub(1)],
+            inputs: vec![[0.0; 3]; states.len().saturating_sub(1)],
             states,
         };
         Ok((plan, msg.stamp_us, version))
@@ -535,13 +535,13 @@ mod tests {
         use crate::scenario::Integrator;
         use tubefleet_mpc::model::step;
         // A robot turning at (0.4 m/s, 1.5 rad/s) whose plan brakes after the first step.
-        let u = [0.4, 1.5];
+        let u = [0.4, 1.5, 0.0];
         let s0 = [1.0, 2.0, 0.3];
         let s1 = step(&s0, &u, 0.2, Integrator::Rk4);
         let plan = Plan {
             k: 7,
             states: vec![s0, s1, s1, s1],
-            inputs: vec![u, [0.0, 0.0], [0.0, 0.0]],
+            inputs: vec![u, [0.0; 3], [0.0; 3]],
         };
         let mut want = s0;
         for _ in 0..60 {
@@ -562,7 +562,7 @@ mod tests {
         let rev = Plan {
             k: 0,
             states: vec![s0, back],
-            inputs: vec![[-0.2, 0.0]],
+            inputs: vec![[-0.2, 0.0, 0.0]],
         };
         let got = stop_point(&rev, 0.2, 0.6);
         assert!((got[0] - (s0[0] - 0.12 * s0[2].cos())).abs() < 1e-9);

@@ -106,6 +106,9 @@ pub enum NodeError {
     /// Zenoh failed.
     #[error("zenoh: {0}")]
     Zenoh(String),
+    /// The scenario's robot model cannot be driven over the network yet.
+    #[error("model = \"{0}\" runs in `fleet sim` only: the command to the gateway carries (v, omega), no lateral speed")]
+    ModelNotNetworked(&'static str),
 }
 
 fn zerr(e: zenoh::Error) -> NodeError {
@@ -184,6 +187,9 @@ pub async fn run(
     let spec = *scenario
         .robot(opts.id)
         .ok_or(NodeError::UnknownRobot(opts.id))?;
+    if scenario.model != crate::scenario::ModelName::Unicycle {
+        return Err(NodeError::ModelNotNetworked(scenario.robot_model().name()));
+    }
     let fleet = scenario.name.clone();
     let tag = proto::fleet_tag(&fleet);
     let cfg = agent_config(&scenario, opts.realtime_margin)?;
@@ -311,7 +317,7 @@ pub async fn run(
     let mut counters = proto::Counters::default();
     let mut last_goal_seq: Option<u32> = None;
     let mut x_est: State = spec.start;
-    let mut last_u = [0.0, 0.0];
+    let mut last_u = [0.0; 3];
     let mut recent_solve_us: Vec<u64> = Vec::with_capacity(RECENT_SOLVES);
     let mut estop = proto::EstopLatch::new(tag);
     let mut reannounce = false;

@@ -6,14 +6,16 @@
 //! Defaults (keys that may be omitted): `controller = "di-dtmpc"`, `integrator = "rk4"`,
 //! `seed = 1`, `disturbance = [0, 0, 0]`, `terminal_shrink = 0.97`, `terminal_min = 1e-8`,
 //! `goal_tolerance = 0.05`, `r_comm = 1.0`, `delta = 0.06`,
-//! `consistency = [0.35, 0.35, 0.6]`, no obstacles. A robot's `start` and
-//! `goal` are both full poses `[x, y, theta]` (the heading is required).
+//! `consistency = [0.35, 0.35, 0.6]`, no obstacles, `model = "unicycle"`. A robot's
+//! `start` and `goal` are both full poses `[x, y, theta]` (the heading is required).
+//! `model = "omni3"` (the three-wheel omnidirectional robot) needs `wheel_radius`,
+//! `base_radius` and `wheel_speed_max`, which no other model takes.
 //! `deploy/scenarios/README.md` documents every key with its unit and default.
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-use tubefleet_mpc::{ControllerConfig, ControllerConfigBuilder};
+use tubefleet_mpc::{ControllerConfig, ControllerConfigBuilder, Omni3, RobotModel};
 pub use tubefleet_mpc::{ControllerKind, Integrator, Obstacle, Stage2Init};
 
 // The file's names of the controller's enums and the obstacle table, for serde
@@ -71,6 +73,19 @@ mod obstacle_list {
             .map(|o| o.0)
             .collect())
     }
+}
+
+/// The scenario file's `model` key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum ModelName {
+    /// The differential-drive robot of the paper's eq. (1): input (v, ω).
+    #[default]
+    #[serde(rename = "unicycle")]
+    Unicycle,
+    /// The three-wheel omnidirectional robot: body velocities (v_x, v_y, ω) within the
+    /// wheel-speed limits (`wheel_radius`, `base_radius`, `wheel_speed_max`).
+    #[serde(rename = "omni3")]
+    Omni3,
 }
 
 /// One robot of the fleet.
@@ -132,6 +147,18 @@ pub struct Scenario {
     /// Discretisation of eq. (2).
     #[serde(default = "default_integrator", with = "IntegratorDef")]
     pub integrator: Integrator,
+    /// Robot model (`"unicycle"` or `"omni3"`; default unicycle).
+    #[serde(default)]
+    pub model: ModelName,
+    /// omni3: wheel radius r \[m\].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wheel_radius: Option<f64>,
+    /// omni3: distance L from the body centre to each wheel \[m\].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_radius: Option<f64>,
+    /// omni3: largest wheel speed |ω_i| \[rad/s\].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wheel_speed_max: Option<f64>,
     /// Sampling period h \[s\].
     pub dt: f64,
     /// Prediction horizon N [steps].
@@ -226,6 +253,7 @@ impl Scenario {
     pub fn controller_config(&self) -> ControllerConfigBuilder {
         ControllerConfig::builder()
             .kind(self.controller)
+            .model(self.robot_model())
             .stage2_init(self.stage2_init)
             .integrator(self.integrator)
             .dt(self.dt)
@@ -246,6 +274,32 @@ impl Scenario {
             .goal_tolerance(self.goal_tolerance)
             .obstacles(self.obstacles.clone())
             .max_neighbours(self.robots.len().saturating_sub(1).min(8))
+    }
+
+    /// The robot model of the `model` key and its parameters (an omni3 key that is
+    /// missing reads as NaN here; [`Scenario::validate`] refuses it by name).
+    pub fn robot_model(&self) -> RobotModel {
+        match self.model {
+            ModelName::Unicycle => RobotModel::Unicycle,
+            ModelName::Omni3 => RobotModel::Omni3(Omni3 {
+                wheel_radius: self.wheel_radius.unwrap_or(f64::NAN),
+                base_radius: self.base_radius.unwrap_or(f64::NAN),
+                wheel_speed_max: self.wheel_speed_max.unwrap_or(f64::NAN),
+            }),
+        }
+    }
+
+    /// The largest translational speed a robot of this scenario can drive at [m/s]:
+    /// `max(v_max, −v_min)` for a unicycle, the fastest input of the wheel-limited set
+    /// for omni3.
+    pub fn max_speed(&self) -> f64 {
+        match self.model {
+            ModelName::Unicycle => self.v_bounds[1].max(-self.v_bounds[0]),
+            ModelName::Omni3 => self
+                .robot_model()
+                .input_set(self.v_bounds, self.omega_bounds)
+                .max_speed(),
+        }
     }
 
     /// Reads and validates a scenario file.
@@ -299,11 +353,13 @@ impl Scenario {
         if !self
             .name
             .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
         {
+            // '.' for the fixed names of the paper's files (`...-xi1.5`); Zenoh key
+            // segments take it.
             return Err(invalid(
                 "name",
-                "only ASCII letters, digits, '-' and '_' (it is a Zenoh key segment)",
+                "only ASCII letters, digits, '-', '_' and '.' (it is a Zenoh key segment)",
             ));
         }
         if !(self.dt.is_finite() && self.dt > 0.0) {
@@ -406,6 +462,24 @@ impl Scenario {
             finite(&format!("obstacle[{i}].center"), &o.center)?;
             if !(o.radius.is_finite() && o.radius > 0.0) {
                 return Err(invalid(format!("obstacle[{i}].radius"), "must be > 0"));
+            }
+        }
+        for (key, v) in [
+            ("wheel_radius", self.wheel_radius),
+            ("base_radius", self.base_radius),
+            ("wheel_speed_max", self.wheel_speed_max),
+        ] {
+            match (self.model, v) {
+                (ModelName::Omni3, None) => {
+                    return Err(invalid(key, "model = \"omni3\" needs it"));
+                }
+                (ModelName::Omni3, Some(v)) if !(v.is_finite() && v > 0.0) => {
+                    return Err(invalid(key, "must be > 0"));
+                }
+                (ModelName::Unicycle, Some(_)) => {
+                    return Err(invalid(key, "only with model = \"omni3\""));
+                }
+                _ => {}
             }
         }
         if self.robots.is_empty() {
@@ -718,10 +792,63 @@ goal = [1.8, 1.8, 0.0]
             ),
             // Duplicate ids.
             ("id = 2", "id = 1", "robot[1].id"),
+            // The omni3 keys: required by omni3, refused elsewhere, positive.
+            (
+                "g_min = 0.25",
+                "g_min = 0.25\nwheel_radius = 0.03",
+                "wheel_radius",
+            ),
+            (
+                "name = \"base\"",
+                "name = \"base\"\nmodel = \"omni3\"",
+                "wheel_radius",
+            ),
+            (
+                "name = \"base\"",
+                "name = \"base\"\nmodel = \"omni3\"\nwheel_radius = 0.03\nbase_radius = 0.1",
+                "wheel_speed_max",
+            ),
+            (
+                "name = \"base\"",
+                "name = \"base\"\nmodel = \"omni3\"\nwheel_radius = 0.03\nbase_radius = -0.1\nwheel_speed_max = 20.0",
+                "base_radius",
+            ),
+            // omni3 drives backwards and sideways: v_min < 0.
+            (
+                "name = \"base\"",
+                "name = \"base\"\nmodel = \"omni3\"\nwheel_radius = 0.03\nbase_radius = 0.1\nwheel_speed_max = 20.0",
+                "v_bounds",
+            ),
         ];
         for &(from, to, key) in cases {
             assert_eq!(invalid_key(&with(from, to)), key, "{from} -> {to}");
         }
+    }
+
+    #[test]
+    fn model_defaults_to_the_unicycle_and_omni3_parses() {
+        let s = Scenario::from_toml_str(BASE).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(s.model, ModelName::Unicycle);
+        assert_eq!(s.robot_model(), RobotModel::Unicycle);
+        let text = with(
+            "name = \"base\"",
+            "name = \"base\"\nmodel = \"omni3\"\nwheel_radius = 0.03\nbase_radius = 0.15\nwheel_speed_max = 20.0",
+        )
+        .replace("v_bounds = [0.0, 0.5]", "v_bounds = [-0.5, 0.5]");
+        let s = Scenario::from_toml_str(&text).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            s.robot_model(),
+            RobotModel::Omni3(Omni3 {
+                wheel_radius: 0.03,
+                base_radius: 0.15,
+                wheel_speed_max: 20.0
+            })
+        );
+        let e = parse_error(&with(
+            "name = \"base\"",
+            "name = \"base\"\nmodel = \"tank\"",
+        ));
+        assert!(e.contains("model"), "{e}");
     }
 
     #[test]

@@ -290,6 +290,7 @@ pub fn run(s: &Scenario, opts: SimOptions) -> Result<SimResult, ConfigError> {
         .collect();
 
     let threads = thread_count(opts.threads);
+    let plant = s.robot_model();
     for k in 0..ticks {
         let mut robots: Vec<_> = ctls.iter_mut().zip(tables.iter_mut()).collect();
         let solved = par_map_mut(&mut robots, threads, |i, (ctl, table)| {
@@ -325,7 +326,7 @@ pub fn run(s: &Scenario, opts: SimOptions) -> Result<SimResult, ConfigError> {
         // Apply every input to the true plant, then exchange plans.
         for (i, rec) in records[records.len() - s.robots.len()..].iter().enumerate() {
             let d = dist[i].sample();
-            let nominal = model::step(&x[i], &rec.u, s.dt, s.integrator);
+            let nominal = plant.step(&x[i], &rec.u, s.dt, s.integrator);
             x[i] = [
                 nominal[0] + d[0],
                 nominal[1] + d[1],

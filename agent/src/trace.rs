@@ -22,6 +22,10 @@
 //! rounded to 1e-9 s so that 0.6 prints as `0.6`, and solve times to 1 µs.
 //! Why a tick fell back is not a column (the header is fixed): it is listed in
 //! `summary.json` under `fallbacks`.
+//!
+//! An omnidirectional run (`model = "omni3"`) has one more column at the end, `vy`
+//! [m/s], the lateral body velocity applied ([`HEADER_OMNI`]; `v` is then v_x); a
+//! unicycle's trace is unchanged.
 
 use std::io::{self, Write};
 
@@ -29,6 +33,8 @@ use crate::sim::SimResult;
 
 /// The header line of `trace.csv` (without the newline).
 pub const HEADER: &str = "t,robot,x,y,theta,v,omega,stage1_ms,stage2_ms";
+/// The header of an omni3 run's `trace.csv`: [`HEADER`] and a trailing `vy`.
+pub const HEADER_OMNI: &str = "t,robot,x,y,theta,v,omega,stage1_ms,stage2_ms,vy";
 
 /// `k·dt` rounded to 1e-9 s, so that sample times print without float noise.
 pub fn tick_time(k: u64, dt: f64) -> f64 {
@@ -41,9 +47,10 @@ pub fn tick_time(k: u64, dt: f64) -> f64 {
 /// Whatever `w` returns.
 pub fn write_trace<W: Write>(res: &SimResult, mut w: W) -> io::Result<()> {
     let dt = res.scenario.dt;
-    writeln!(w, "{HEADER}")?;
+    let omni = res.scenario.model != crate::scenario::ModelName::Unicycle;
+    writeln!(w, "{}", if omni { HEADER_OMNI } else { HEADER })?;
     for r in &res.records {
-        writeln!(
+        write!(
             w,
             "{},{},{},{},{},{},{},{:.3},{:.3}",
             tick_time(r.k, dt),
@@ -56,10 +63,15 @@ pub fn write_trace<W: Write>(res: &SimResult, mut w: W) -> io::Result<()> {
             r.stage1_ms,
             r.stage2_ms
         )?;
+        if omni {
+            write!(w, ",{}", r.u[2])?;
+        }
+        writeln!(w)?;
     }
     let t_end = tick_time(res.scenario.ticks() as u64, dt);
+    let tail = if omni { ",,,,," } else { ",,,," };
     for (id, x) in &res.final_states {
-        writeln!(w, "{t_end},{id},{},{},{},,,,", x[0], x[1], x[2])?;
+        writeln!(w, "{t_end},{id},{},{},{}{tail}", x[0], x[1], x[2])?;
     }
     w.flush()
 }

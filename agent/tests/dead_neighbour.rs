@@ -85,7 +85,7 @@ fn run(kill: u64, last_plan_lost: bool, ticks: u64) -> Run {
         t.on_presence(1, true, 0);
         t.on_presence(2, true, 0);
     }
-    let mut u_alive = [0.0; 2];
+    let mut u_alive = [0.0; 3];
     let mut out = Run {
         min_after_kill: f64::INFINITY,
         min_distance: f64::INFINITY,
@@ -105,7 +105,7 @@ fn run(kill: u64, last_plan_lost: bool, ticks: u64) -> Run {
         if k == kill + 1 {
             tables[0].on_presence(2, false, k);
         }
-        let mut u = [[0.0; 2]; 2];
+        let mut u = [[0.0; 3]; 2];
         for i in 0..2 {
             if i == 1 && k > kill {
                 continue;
@@ -132,7 +132,7 @@ fn run(kill: u64, last_plan_lost: bool, ticks: u64) -> Run {
                 let t = k as f64 * s.dt + sub as f64 * 0.01;
                 let ui = match (i, k > kill) {
                     (1, true) if t < stop_at => u_alive,
-                    (1, true) => [0.0, 0.0],
+                    (1, true) => [0.0; 3],
                     _ => u[i],
                 };
                 x[i] = step(&x[i], &ui, 0.01, s.integrator);

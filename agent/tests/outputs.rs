@@ -77,7 +77,7 @@ fn trace_states_and_inputs_round_trip_exactly() {
             .map(|v| v.parse().unwrap())
             .collect();
         assert_eq!(&f[2..5], &rec.x[..]);
-        assert_eq!(&f[5..7], &rec.u[..]);
+        assert_eq!(&f[5..7], &rec.u[..2]);
     }
 }
 

@@ -478,7 +478,7 @@ fn non_finite_state_or_neighbour_plan_falls_back_without_panic() {
         out.status,
         TickStatus::Fallback(FallbackReason::InvalidState)
     );
-    let [v, w] = out.u;
+    let [v, w, _] = out.u;
     assert!(
         v >= s.v_bounds[0]
             && v <= s.v_bounds[1]
@@ -636,7 +636,7 @@ fn a_robot_whose_wheels_stopped_following_stops_and_replans_from_where_it_is() {
         k += 1;
         let out = c.step(k, &x, &[]);
         if out.status == TickStatus::Fallback(FallbackReason::TrackingLost) {
-            assert_eq!(out.u, [0.0, 0.0], "tick {k}: a lost robot stops");
+            assert_eq!(out.u, [0.0; 3], "tick {k}: a lost robot stops");
             for st in &out.plan.states {
                 assert_eq!(st, &x, "tick {k}: the plan stands where the robot is");
             }

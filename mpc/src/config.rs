@@ -16,7 +16,7 @@
 //! # Ok::<(), tubefleet_mpc::ConfigError>(())
 //! ```
 
-use crate::model::Integrator;
+use crate::model::{Integrator, RobotModel};
 
 /// Which controller runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -107,6 +107,7 @@ impl std::error::Error for ConfigError {}
 pub struct ControllerConfig {
     pub(crate) goal_tolerance: f64,
     pub(crate) kind: ControllerKind,
+    pub(crate) model: RobotModel,
     pub(crate) integrator: Integrator,
     pub(crate) dt: f64,
     pub(crate) horizon: usize,
@@ -141,6 +142,7 @@ impl ControllerConfig {
             cfg: Self {
                 goal_tolerance: 0.05,
                 kind: ControllerKind::DiDtmpc,
+                model: RobotModel::Unicycle,
                 integrator: Integrator::Rk4,
                 dt: 0.2,
                 horizon: 30,
@@ -173,6 +175,14 @@ impl ControllerConfig {
     /// DI-DTMPC or the DMPC baseline.
     pub fn kind(&self) -> ControllerKind {
         self.kind
+    }
+    /// The robot model (unicycle or omni3).
+    pub fn model(&self) -> RobotModel {
+        self.model
+    }
+    /// The input set U of the model and the bounds (before the tube's tightening).
+    pub fn input_set(&self) -> crate::model::InputSet {
+        self.model.input_set(self.v_bounds, self.omega_bounds)
     }
     /// Discretisation of the model.
     pub fn integrator(&self) -> Integrator {
@@ -254,6 +264,10 @@ impl ControllerConfigBuilder {
     setters! {
         /// DI-DTMPC or the DMPC baseline (`controller`).
         kind: ControllerKind;
+        /// The robot model (`model`, with `wheel_radius`, `base_radius` and
+        /// `wheel_speed_max` for omni3). The cost weight `r[0]` of v applies to an omni
+        /// robot's v_y too (the translational weight is isotropic).
+        model: RobotModel;
         /// Discretisation (`integrator`).
         integrator: Integrator;
         /// Sampling period h \[s\] (`dt`).
@@ -396,6 +410,21 @@ impl ControllerConfigBuilder {
             "obstacle",
             "every obstacle needs a finite centre and a positive radius",
         )?;
+        if let RobotModel::Omni3(m) = c.model {
+            let pos = |v: f64| v.is_finite() && v > 0.0;
+            check(pos(m.wheel_radius), "wheel_radius", "must be positive")?;
+            check(pos(m.base_radius), "base_radius", "must be positive")?;
+            check(
+                pos(m.wheel_speed_max),
+                "wheel_speed_max",
+                "must be positive",
+            )?;
+            check(
+                c.v_bounds[0] < 0.0,
+                "v_bounds",
+                "an omni3 robot's v_x and v_y both range over v_bounds: v_min must be < 0",
+            )?;
+        }
         check(
             c.relaxable.is_none_or(|m| m.is_finite() && m >= 0.0),
             "relaxable",
@@ -443,6 +472,41 @@ mod tests {
                 "obstacle",
             ),
             (b().relaxable(Some(-1.0)), "relaxable"),
+            (
+                b().v_bounds([-0.5, 0.5])
+                    .model(RobotModel::Omni3(crate::Omni3 {
+                        wheel_radius: 0.0,
+                        base_radius: 0.1,
+                        wheel_speed_max: 10.0,
+                    })),
+                "wheel_radius",
+            ),
+            (
+                b().v_bounds([-0.5, 0.5])
+                    .model(RobotModel::Omni3(crate::Omni3 {
+                        wheel_radius: 0.03,
+                        base_radius: f64::NAN,
+                        wheel_speed_max: 10.0,
+                    })),
+                "base_radius",
+            ),
+            (
+                b().v_bounds([-0.5, 0.5])
+                    .model(RobotModel::Omni3(crate::Omni3 {
+                        wheel_radius: 0.03,
+                        base_radius: 0.1,
+                        wheel_speed_max: -1.0,
+                    })),
+                "wheel_speed_max",
+            ),
+            (
+                b().model(RobotModel::Omni3(crate::Omni3 {
+                    wheel_radius: 0.03,
+                    base_radius: 0.1,
+                    wheel_speed_max: 10.0,
+                })),
+                "v_bounds",
+            ),
         ];
         for (builder, key) in cases {
             let err = builder.build().expect_err(key);

@@ -56,11 +56,11 @@ use std::collections::BTreeMap;
 
 use crate::config::{ConfigError, ControllerConfig, ControllerKind, Stage2Init};
 use crate::coupling::{Neighbour, ROWS_PER_NEIGHBOUR};
-use crate::model::{self, Input, State};
+use crate::model::{self, Input, InputSet, RobotModel, State};
 use crate::ocp::{Kind, NbRow, Ocp, OcpData, OcpSpec};
 use crate::plan::Plan;
 use crate::tick::{FallbackReason, StageReport, TickOutput, TickStatus};
-use crate::tube::{saturate, Tube};
+use crate::tube::Tube;
 
 /// Terminal weight P_f = `TERMINAL_WEIGHT`·Q.
 pub const TERMINAL_WEIGHT: f64 = 10.0;
@@ -83,6 +83,10 @@ pub struct Controller {
     pub(crate) id: u32,
     pub(crate) goal: State,
     pub(crate) tube: Tube,
+    /// The input set U (the applied input is saturated into it).
+    pub(crate) u_set: InputSet,
+    /// The largest translational speed in U [m/s].
+    pub(crate) v_max: f64,
     pub(crate) g_prime: f64,
     pub(crate) stage1_ocp: Option<Ocp>,
     pub(crate) stage2_ocp: Ocp,
@@ -119,13 +123,8 @@ impl Controller {
     /// at this sampling period and speed limit.
     pub fn new(cfg: &ControllerConfig, id: u32, goal: State) -> Result<Self, ConfigError> {
         let c = cfg;
-        let tube = match c.kind {
-            ControllerKind::DiDtmpc => {
-                Tube::design(c.disturbance, c.dt, c.v_bounds[1], c.integrator)
-                    .map_err(|e| ConfigError::new("disturbance", e.to_string()))?
-            }
-            ControllerKind::Dmpc => Tube::none(),
-        };
+        let tube = Tube::for_config(c)?;
+        let u_set = c.input_set();
         let tighten = |m: f64| {
             [
                 [c.workspace[0][0] + m, c.workspace[0][1] + m],
@@ -139,27 +138,20 @@ impl Controller {
                 .collect()
         };
         let q_terminal = c.q.map(|v| v * TERMINAL_WEIGHT);
-        let u_hat = [
-            [
-                c.v_bounds[0],
-                (c.v_bounds[1] - tube.du[0]).max(c.v_bounds[0]),
-            ],
-            [
-                (c.omega_bounds[0] + tube.du[1]).min(0.0),
-                (c.omega_bounds[1] - tube.du[1]).max(0.0),
-            ],
-        ];
+        let u_hat = tube.tightened(&u_set);
         let base = OcpSpec {
             kind: Kind::Stage1,
             n: c.horizon,
             dt: c.dt,
             integrator: c.integrator,
+            model: c.model,
             q: c.q,
-            r: c.r,
+            r: [c.r[0], c.r[1], c.r[0]],
             q_terminal,
             obstacles: obstacles(c.delta),
             workspace: tighten(c.delta),
-            u_bounds: [c.v_bounds, c.omega_bounds],
+            u_bounds: u_set.boxes,
+            u_rows: u_set.rows.clone(),
             neighbour_rows: 0,
             consistency: c.consistency,
             tube: (tube.r_p, tube.h_theta),
@@ -177,7 +169,8 @@ impl Controller {
                     kind: Kind::Stage2,
                     obstacles: obstacles(tube.r_p),
                     workspace: tighten(tube.r_p),
-                    u_bounds: u_hat,
+                    u_bounds: u_hat.boxes,
+                    u_rows: u_hat.rows,
                     neighbour_rows: ROWS_PER_NEIGHBOUR * c.max_neighbours,
                     relaxable,
                     ..base
@@ -197,12 +190,18 @@ impl Controller {
                 }),
             ),
         };
-        let step = c.v_bounds[1].abs().max(c.v_bounds[0].abs()) * c.dt;
+        let v_max = match c.model {
+            RobotModel::Unicycle => c.v_bounds[1].abs().max(c.v_bounds[0].abs()),
+            RobotModel::Omni3(_) => u_set.max_speed(),
+        };
+        let step = v_max * c.dt;
         Ok(Self {
             cfg: cfg.clone(),
             id,
             goal,
             tube,
+            u_set,
+            v_max,
             g_prime: c.g_min.hypot(step),
             stage1_ocp,
             stage2_ocp,
@@ -242,6 +241,11 @@ impl Controller {
         &self.tube
     }
 
+    /// The input set U the applied input is kept in.
+    pub fn input_set(&self) -> &InputSet {
+        &self.u_set
+    }
+
     /// Replaces the goal; taken at the next tick (the terminal ball is re-initialised).
     pub fn set_goal(&mut self, goal: State) {
         self.goal = goal;
@@ -277,7 +281,7 @@ impl Controller {
         let standing = self.standing(neighbours);
         let n = self.cfg.horizon;
         let mut xs = vec![[0.0; 3]; n + 1];
-        let mut us = vec![[0.0; 2]; n];
+        let mut us = vec![[0.0; 3]; n];
         let cold = match self.prev_warm.as_ref() {
             Some(pw) if pw.is_finite() && !self.stalled(pw) => {
                 let sh = pw.shifted(k);
@@ -397,7 +401,7 @@ impl Controller {
         let escaping = k < self.escape_until;
         // Linearisation point.
         let mut xs0 = vec![[0.0; 3]; n + 1];
-        let mut us0 = vec![[0.0; 2]; n];
+        let mut us0 = vec![[0.0; 3]; n];
         let mut cold = false;
         let mut reseeded = false;
         let from_stage1 = self.cfg.stage2_init == Stage2Init::Stage1;
@@ -479,7 +483,7 @@ impl Controller {
             // its east side a robot standing at its goal closed stood so for 6 s
             // (`fleet run`, one run in about 30). Try the other way round.
             let mut hx = vec![[0.0; 3]; n + 1];
-            let mut hu = vec![[0.0; 2]; n];
+            let mut hu = vec![[0.0; 3]; n];
             self.heuristic_around(goal, x0, 0.0, &robots, true, &mut hx, &mut hu);
             let ocp = &mut self.stage2_ocp;
             let keep = ocp.snapshot();
@@ -493,7 +497,8 @@ impl Controller {
         }
         let ocp = &mut self.stage2_ocp;
         let slow = 0.1 * self.cfg.v_bounds[1];
-        let waits = ocp.inputs().first().is_none_or(|u| u[0].abs() < slow);
+        let model = self.cfg.model;
+        let waits = ocp.inputs().first().is_none_or(|u| model.speed(u) < slow);
         if turning_round && !out.failed && out.max_safe_slack <= SLACK_TOL && waits {
             // A stalled robot whose goal is behind it, and whose plan does not drive now:
             // the go-to-goal rollout (turn towards the goal, then drive) from the measured
@@ -504,7 +509,7 @@ impl Controller {
             // the same (lock step with the agents' margins, seed 27; a netns mTLS run).
             // From the measured state the feedback is zero and the turn is the robot's.
             let mut hx = vec![[0.0; 3]; n + 1];
-            let mut hu = vec![[0.0; 2]; n];
+            let mut hu = vec![[0.0; 3]; n];
             self.heuristic(goal, *x, 0.0, &robots, &mut hx, &mut hu);
             Self::take_if_safe(&mut self.stage2_ocp, *x, &hu, &data, &mut out);
         }
@@ -566,10 +571,9 @@ impl Controller {
         let c = &self.cfg;
         match c.kind {
             ControllerKind::DiDtmpc if x.iter().all(|v| v.is_finite()) => {
-                self.tube
-                    .control(x, nominal, u_nominal, c.v_bounds, c.omega_bounds)
+                self.tube.control_in(x, nominal, u_nominal, &self.u_set)
             }
-            _ => saturate(*u_nominal, c.v_bounds, c.omega_bounds),
+            _ => self.u_set.saturate(*u_nominal),
         }
     }
 
@@ -609,6 +613,15 @@ impl Controller {
         self.settle
     }
 
+    /// The speed [m/s] the coupling range assumes a robot drives at: an omni robot's
+    /// largest speed in U, a unicycle's `v_max` (the forward bound, as always).
+    pub(crate) fn reach_speed(&self) -> f64 {
+        match self.cfg.model {
+            RobotModel::Unicycle => self.cfg.v_bounds[1].abs(),
+            RobotModel::Omni3(_) => self.v_max,
+        }
+    }
+
     /// How far [m] a plan of this robot can start from where its previous plan has it
     /// while it tracks (no `tracking_lost` stop): the measured state is within
     /// r_p + the relaxable margin + `TRACKING_SLACK[0]` of that point and the new nominal
@@ -632,8 +645,8 @@ impl Controller {
         let plan = Plan::stationary(k, *x, self.cfg.horizon);
         self.prev = Some(plan.clone());
         TickOutput {
-            u: saturate([0.0, 0.0], self.cfg.v_bounds, self.cfg.omega_bounds),
-            u_nominal: [0.0, 0.0],
+            u: self.u_set.saturate([0.0; 3]),
+            u_nominal: [0.0; 3],
             plan,
             warm_start,
             status: TickStatus::Fallback(FallbackReason::TrackingLost),
@@ -659,10 +672,10 @@ impl Controller {
             _ if x.iter().all(|v| v.is_finite()) => Plan::stationary(k, *x, n),
             _ => Plan::stationary(k, [0.0; 3], n),
         };
-        let u_nominal = plan.inputs.first().copied().unwrap_or([0.0, 0.0]);
+        let u_nominal = plan.inputs.first().copied().unwrap_or([0.0; 3]);
         let u = match self.prev {
             Some(_) => self.apply(x, &plan.states[0], &u_nominal),
-            None => saturate([0.0, 0.0], self.cfg.v_bounds, self.cfg.omega_bounds),
+            None => self.u_set.saturate([0.0; 3]),
         };
         if self.prev.is_some() || x.iter().all(|v| v.is_finite()) {
             self.prev = Some(plan.clone());

@@ -170,7 +170,7 @@ impl Controller {
             // the nearest-row slots of the QP, cost no QP size.
             let reach = c
                 .r_comm
-                .max(2.0 * c.v_bounds[1].abs() * c.dt * n as f64 + self.g_prime);
+                .max(2.0 * self.reach_speed() * c.dt * n as f64 + self.g_prime);
             let d_any = d - unsure;
             let within = d_any <= reach || (was && d_any <= reach + NEIGHBOUR_HYSTERESIS);
             self.coupled.insert(nb.id, within);
@@ -282,7 +282,7 @@ impl Controller {
     /// this robot moves no more than ρ towards it from its previous plan.
     pub(crate) fn late_rows(&self, k: u64, kk: usize, pi: State, q: &Plan) -> [NbRow; 3] {
         let c = &self.cfg;
-        let step = c.v_bounds[0].abs().max(c.v_bounds[1].abs()) * c.dt;
+        let step = self.v_max * c.dt;
         // Plans of it made since `q`, the newest of which this robot misses (≥ 1).
         let lag = k.saturating_sub(1).saturating_sub(q.k).max(1) as f64;
         // Each of them starts where the one before has it (within the tube: a jump of at
@@ -428,7 +428,7 @@ impl Controller {
             plan.states[kk] = hold;
         }
         for u in plan.inputs.iter_mut().skip(stop) {
-            *u = [0.0, 0.0];
+            *u = [0.0; 3];
         }
         plan
     }

@@ -9,7 +9,8 @@
 //!
 //! Modules, from the bottom up:
 //! - [`model`]: the kinematics, their discretisation and Jacobians;
-//! - [`tube`]: the ancillary controller K, the invariant set H and the tightened sets;
+//! - [`tube`]: the ancillary controller K, the invariant set H and the tightened sets
+//!   (the unicycle's; [`tube_omni`] the omnidirectional robot's);
 //! - [`qp`]: the sparse QP over Clarabel (the solver interface);
 //! - [`ocp`]: Stage 1, Stage 2 and DMPC transcribed as QPs, solved by SQP;
 //! - [`plan`], [`tick`]: what a tick takes and produces;
@@ -45,13 +46,14 @@ pub mod plan;
 pub mod qp;
 pub mod tick;
 pub mod tube;
+pub mod tube_omni;
 
 pub use config::{
     ConfigError, ControllerConfig, ControllerConfigBuilder, ControllerKind, Obstacle, Stage2Init,
 };
 pub use controller::Controller;
 pub use coupling::{Neighbour, NeighbourRole, NEIGHBOUR_HYSTERESIS};
-pub use model::{Input, Integrator, State};
+pub use model::{Input, InputSet, Integrator, Omni3, RobotModel, State};
 pub use plan::Plan;
 pub use tick::{FallbackReason, StageReport, TickOutput, TickStatus};
 pub use tube::Tube;

@@ -23,7 +23,7 @@
 
 use crate::config::ControllerConfig;
 use crate::controller::Controller;
-use crate::model::{self, Input, State};
+use crate::model::{self, Input, InputSet, RobotModel, State};
 use crate::ocp::{Ocp, OcpData, SqpOut};
 use crate::plan::Plan;
 
@@ -111,7 +111,24 @@ impl Controller {
                 }
             }
             let head = model::wrap_angle(dy.atan2(dx) - x[2]);
-            let u = if d < self.settle {
+            let u = if let RobotModel::Omni3(_) = c.model {
+                // An omni robot drives along the direction (in its body frame) and turns
+                // to the goal heading meanwhile, within U.
+                let dn = dx.hypot(dy).max(1e-9);
+                let speed = if d < self.settle {
+                    0.0
+                } else {
+                    (0.8 * d).min(0.8 * self.v_max)
+                };
+                let (s, co) = x[2].sin_cos();
+                let (wx, wy) = (speed * dx / dn, speed * dy / dn);
+                let e = model::wrap_angle(goal[2] - x[2]);
+                self.u_set.saturate([
+                    co * wx + s * wy,
+                    (e / c.dt).clamp(c.omega_bounds[0] * 0.5, c.omega_bounds[1] * 0.5),
+                    -s * wx + co * wy,
+                ])
+            } else if d < self.settle {
                 // Arrived: turn to the goal heading, the short way. Steering at the goal
                 // point from a few centimetres (it flips behind the robot as soon as it
                 // is passed) spun the seed round and round, and the SQP kept the spins
@@ -120,14 +137,16 @@ impl Controller {
                 [
                     c.v_bounds[0].max(0.0),
                     (e / c.dt).clamp(c.omega_bounds[0] * 0.5, c.omega_bounds[1] * 0.5),
+                    0.0,
                 ]
             } else {
                 [
                     (0.8 * d).min(c.v_bounds[1]).max(c.v_bounds[0]) * head.cos().max(0.0),
                     (head / c.dt).clamp(c.omega_bounds[0] * 0.5, c.omega_bounds[1] * 0.5),
+                    0.0,
                 ]
             };
-            x = model::step(&x, &u, c.dt, c.integrator);
+            x = c.model.step(&x, &u, c.dt, c.integrator);
             out_u[k] = u;
             out_x[k + 1] = x;
         }
@@ -151,17 +170,24 @@ impl Controller {
         let last = p.states.last().copied().unwrap_or(self.goal);
         let d = (last[0] - self.goal[0]).hypot(last[1] - self.goal[1]);
         let slow = 0.1 * self.cfg.v_bounds[1];
-        let vmax = p.inputs.iter().map(|u| u[0].abs()).fold(0.0, f64::max);
+        let model = self.cfg.model;
+        let vmax = p.inputs.iter().map(|u| model.speed(u)).fold(0.0, f64::max);
         let first = p.states.first().copied().unwrap_or(self.goal);
         let d0 = (first[0] - self.goal[0]).hypot(first[1] - self.goal[1]);
         let waits = p.inputs.len() >= STALL_STEPS
-            && p.inputs[..STALL_STEPS].iter().all(|u| u[0].abs() < slow);
+            && p.inputs[..STALL_STEPS]
+                .iter()
+                .all(|u| model.speed(u) < slow);
         (d > ARRIVAL_RADIUS && vmax < slow) || (waits && d0 > 4.0 * self.settle)
     }
 
     /// Whether the goal lies more than 90° off the heading of a robot at `x` that is
     /// more than four settle radii from it (the robot has to turn round).
+    /// Never for an omni robot, which drives in any direction.
     pub(crate) fn goal_behind(&self, x: &State) -> bool {
+        if self.cfg.model != RobotModel::Unicycle {
+            return false;
+        }
         let (dx, dy) = (self.goal[0] - x[0], self.goal[1] - x[1]);
         dx.hypot(dy) > 4.0 * self.settle
             && model::wrap_angle(dy.atan2(dx) - x[2]).abs() > std::f64::consts::FRAC_PI_2
@@ -217,7 +243,12 @@ impl Controller {
             let (s, c) = (-ESCAPE_ANGLE).sin_cos();
             let (rx, ry) = (c * ux - s * uy, s * ux + c * uy);
             let l = 0.4f64.min(d);
-            ([x[0] + l * rx, x[1] + l * ry, ry.atan2(rx)], None)
+            // A unicycle faces the way it backs off to; an omni robot keeps its heading.
+            let heading = match self.cfg.model {
+                RobotModel::Unicycle => ry.atan2(rx),
+                RobotModel::Omni3(_) => g[2],
+            };
+            ([x[0] + l * rx, x[1] + l * ry, heading], None)
         } else {
             (g, self.gamma)
         }
@@ -238,10 +269,13 @@ impl Controller {
         data: &OcpData<'_>,
         out: &mut SqpOut,
     ) {
+        if c.model != RobotModel::Unicycle {
+            return;
+        }
         let x0 = ocp.states()[0];
         let (dx, dy) = (goal[0] - x0[0], goal[1] - x0[1]);
         let head = model::wrap_angle(dy.atan2(dx) - x0[2]);
-        let first = ocp.inputs().first().copied().unwrap_or([0.0, 0.0]);
+        let first = ocp.inputs().first().copied().unwrap_or([0.0; 3]);
         let slow = 0.1 * c.v_bounds[1];
         if dx.hypot(dy) <= 2.0 * settle
             || head.abs() <= std::f64::consts::FRAC_PI_2
@@ -249,8 +283,8 @@ impl Controller {
         {
             return;
         }
-        let mut us = vec![[0.0, 0.0]; ocp.inputs().len()];
-        us[0] = [0.0, head / c.dt];
+        let mut us = vec![[0.0; 3]; ocp.inputs().len()];
+        us[0] = [0.0, head / c.dt, 0.0];
         Self::take_if_safe(ocp, x0, &us, data, out);
     }
 
@@ -264,11 +298,11 @@ impl Controller {
         out: &mut SqpOut,
     ) {
         let keep = ocp.snapshot();
-        let bounds = ocp.spec().u_bounds;
-        let clamped: Vec<Input> = us
-            .iter()
-            .map(|h| [0, 1].map(|c| h[c].clamp(bounds[c][0], bounds[c][1])))
-            .collect();
+        let set = InputSet {
+            boxes: ocp.spec().u_bounds,
+            rows: ocp.spec().u_rows.clone(),
+        };
+        let clamped: Vec<Input> = us.iter().map(|h| set.saturate(*h)).collect();
         ocp.seed(x0, &clamped);
         let v = ocp.rollout_violation(data);
         if v <= crate::ocp::ROLLOUT_TOL {

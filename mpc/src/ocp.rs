@@ -2,10 +2,13 @@
 //! baseline, transcribed as one sparse QP per SQP iteration (DESIGN.md, "Solving").
 //!
 //! Variables z = (x₀, u₀, x₁, u₁, …, x_N, s_safe, s_cons[0..N], s_term): states and
-//! inputs interleaved (a banded KKT system), then slacks. Rows, in cone order:
+//! inputs interleaved (a banded KKT system), then slacks; each u_κ has the model's
+//! [`RobotModel::nu`] columns (a unicycle's `[v, ω]`, an omni robot's `[v_x, ω, v_y]`).
+//! Rows, in cone order:
 //! - zero cone: x₀ = anchor (Stage 1 and DMPC only) and the dynamics linearised about the
 //!   current iterate, x_{κ+1} = f(x̄_κ, ū_κ) + A_κ(x_κ − x̄_κ) + B_κ(u_κ − ū_κ);
-//! - non-negative cone: the heading half of (18a) |θ₀ − θ[k]| ≤ h_θ (Stage 2); input boxes;
+//! - non-negative cone: the heading half of (18a) |θ₀ − θ[k]| ≤ h_θ (Stage 2); input boxes
+//!   (with the trust region) and the input set's linear rows (an omni robot's wheels);
 //!   slacks ≥ 0; per step κ the safety rows (κ ≥ 1 when x₀ is fixed): the
 //!   [`LOCAL_SLOTS`] nearest local constraints at the iterate — an obstacle as the
 //!   tangent half-plane of its (inflated) disc (conservative: the disc is convex), or a
@@ -31,9 +34,7 @@
 // Index loops mirror the row/column algebra of the transcription.
 #![allow(clippy::needless_range_loop)]
 
-use crate::model::{
-    discretise, nearest_angle, step_model, Input, Integrator, Mat3, State, Unicycle,
-};
+use crate::model::{nearest_angle, Input, Integrator, Mat3, RobotModel, State};
 use crate::qp::{Cones, QpStatus, SparseQp};
 
 /// Linearisation buffer on safety rows [m].
@@ -54,11 +55,11 @@ pub const ROLLOUT_TOL: f64 = 1e-3;
 /// start [m]: the linearisation buffer plus 1 mm, so that the anchor itself is feasible.
 /// See [`Ocp::obstacle_radius`].
 pub const RELAX_GAP: f64 = LIN_BUFFER + 1e-3;
-/// Trust region of one SQP iteration on (v, ω) around the linearisation point: keeps the
-/// linearisation error of the nonlinear rollout small (real-time iteration).
-pub const TRUST: [f64; 2] = [0.5, 3.0];
-/// Proximal weights λ on (v, ω) of one SQP iteration.
-pub const PROX: [f64; 2] = [0.5, 0.05];
+/// Trust region of one SQP iteration on (v, ω, v_y) around the linearisation point: keeps
+/// the linearisation error of the nonlinear rollout small (real-time iteration).
+pub const TRUST: [f64; 3] = [0.5, 3.0, 0.5];
+/// Proximal weights λ on (v, ω, v_y) of one SQP iteration.
+pub const PROX: [f64; 3] = [0.5, 0.05, 0.5];
 /// Rows per horizon step for the local safety constraints (obstacle discs and the four
 /// workspace sides): the `LOCAL_SLOTS` of them with the smallest margin at the iterate
 /// (fewer when there are fewer constraints). The rest are far from the iterate; the
@@ -103,18 +104,24 @@ pub struct OcpSpec {
     pub dt: f64,
     /// Integrator.
     pub integrator: Integrator,
+    /// The robot model (its inputs and dynamics).
+    pub model: RobotModel,
     /// diag Q.
     pub q: [f64; 3],
-    /// diag R.
-    pub r: [f64; 2],
+    /// diag R on (v, ω, v_y) (the third unused by a unicycle).
+    pub r: [f64; 3],
     /// diag of the terminal weight.
     pub q_terminal: [f64; 3],
     /// Obstacles: centre and effective radius (radius + d_safe + tightening).
     pub obstacles: Vec<([f64; 2], f64)>,
     /// Tightened workspace `[[x_lo, y_lo], [x_hi, y_hi]]`.
     pub workspace: [[f64; 2]; 2],
-    /// Input bounds `[[v_lo, v_hi], [w_lo, w_hi]]`.
-    pub u_bounds: [[f64; 2]; 2],
+    /// Input bounds `[[v_lo, v_hi], [w_lo, w_hi], [vy_lo, vy_hi]]` (the third unused by
+    /// a unicycle).
+    pub u_bounds: [[f64; 2]; 3],
+    /// Linear input rows aᵀu ≤ b on every step (the omni robot's wheel limits; empty for
+    /// a unicycle).
+    pub u_rows: Vec<([f64; 3], f64)>,
     /// Neighbour row slots per step (`[κ · neighbour_rows + slot]` in [`OcpData::neighbours`]).
     pub neighbour_rows: usize,
     /// Consistency half-widths (Stage 2).
@@ -192,7 +199,7 @@ pub struct Iterate {
 pub struct Ocp {
     spec: OcpSpec,
     qp: SparseQp,
-    lin: Vec<(State, Mat3, [[f64; 2]; 3])>,
+    lin: Vec<(State, Mat3, [[f64; 3]; 3])>,
     /// Inputs at the start of an SQP run, and of the last full step (line search).
     us_start: Vec<Input>,
     us_step: Vec<Input>,
@@ -203,13 +210,18 @@ pub struct Ocp {
     /// Current iterate: N inputs.
     us: Vec<Input>,
     ncol_traj: usize,
+    /// Inputs per step (the model's) and columns per step (3 + nu).
+    nu: usize,
+    stride: usize,
 }
 
 impl Ocp {
     /// Allocates the problem.
     pub fn new(spec: OcpSpec) -> Self {
         let n = spec.n;
-        let ntraj = 5 * n + 3;
+        let nu = spec.model.nu();
+        let stride = 3 + nu;
+        let ntraj = stride * n + 3;
         let cons = spec.kind == Kind::Stage2;
         let nvar = ntraj + 1 + if cons { n } else { 0 } + 1;
         let fixed = spec.kind != Kind::Stage2;
@@ -220,7 +232,7 @@ impl Ocp {
         let cones = Cones {
             zero: if fixed { 3 } else { 0 } + 3 * n,
             nonneg: if fixed { 0 } else { 2 }
-                + 4 * n
+                + (2 * nu + spec.u_rows.len()) * n
                 + nslack
                 + safe_steps * per_step
                 + if cons { CONS_SLOTS * n } else { 0 },
@@ -232,13 +244,15 @@ impl Ocp {
             } else {
                 SparseQp::new(nvar, cones)
             },
-            lin: vec![([0.0; 3], [[0.0; 3]; 3], [[0.0; 2]; 3]); n],
+            lin: vec![([0.0; 3], [[0.0; 3]; 3], [[0.0; 3]; 3]); n],
             local: Vec::with_capacity(spec.obstacles.len() + 4),
-            us_start: vec![[0.0; 2]; n],
-            us_step: vec![[0.0; 2]; n],
+            us_start: vec![[0.0; 3]; n],
+            us_step: vec![[0.0; 3]; n],
             xs: vec![[0.0; 3]; n + 1],
-            us: vec![[0.0; 2]; n],
+            us: vec![[0.0; 3]; n],
             ncol_traj: ntraj,
+            nu,
+            stride,
             spec,
         }
     }
@@ -263,7 +277,11 @@ impl Ocp {
     /// ones ignored) from `x0`.
     pub fn seed(&mut self, x0: State, us: &[Input]) {
         for (i, u) in self.us.iter_mut().enumerate() {
-            *u = us.get(i).copied().unwrap_or([0.0, 0.0]);
+            *u = us.get(i).copied().unwrap_or([0.0; 3]);
+            // Inputs the model does not have stay 0 (a unicycle's v_y).
+            for c in self.nu..3 {
+                u[c] = 0.0;
+            }
         }
         self.rollout(x0);
     }
@@ -288,24 +306,14 @@ impl Ocp {
         (spec.obstacles.len() + 4).min(LOCAL_SLOTS) + spec.neighbour_rows.min(NB_SLOTS)
     }
 
-    fn xc(k: usize) -> usize {
-        5 * k
-    }
-    fn uc(k: usize) -> usize {
-        5 * k + 3
-    }
-
     /// Rolls `us` out of `x0` into `xs` through the nonlinear model.
     fn rollout(&mut self, x0: State) {
         self.xs[0] = x0;
         for k in 0..self.spec.n {
-            self.xs[k + 1] = step_model(
-                &Unicycle,
-                &self.xs[k],
-                &self.us[k],
-                self.spec.dt,
-                self.spec.integrator,
-            );
+            self.xs[k + 1] =
+                self.spec
+                    .model
+                    .step(&self.xs[k], &self.us[k], self.spec.dt, self.spec.integrator);
         }
     }
 
@@ -353,7 +361,7 @@ impl Ocp {
             }
             for alpha in [0.5, 0.25, 0.125] {
                 for k in 0..n {
-                    for c in 0..2 {
+                    for c in 0..self.nu {
                         let a = if base {
                             data.fallback_us[k][c]
                         } else {
@@ -380,8 +388,13 @@ impl Ocp {
         let sp = &self.spec;
         let n = sp.n;
         for k in 0..n {
-            self.lin[k] = discretise(&Unicycle, &self.xs[k], &self.us[k], sp.dt, sp.integrator);
+            self.lin[k] = sp
+                .model
+                .discretise(&self.xs[k], &self.us[k], sp.dt, sp.integrator);
         }
+        let (nu, stride) = (self.nu, self.stride);
+        let xc = |k: usize| stride * k;
+        let uc = |k: usize| stride * k + 3;
         let fixed = sp.kind != Kind::Stage2;
         let cons = sp.kind == Kind::Stage2;
         let ntraj = self.ncol_traj;
@@ -395,7 +408,7 @@ impl Ocp {
         // Cost.
         for k in 0..=n {
             let w = if k < n { sp.q } else { sp.q_terminal };
-            let x = Self::xc(k);
+            let x = xc(k);
             // One representative of the goal heading for the whole horizon, the one
             // nearest the start, so that every step aims at the same heading: per step
             // (nearest each step's iterate) an iterate that had turned past the
@@ -413,15 +426,15 @@ impl Ocp {
             if k < n {
                 // Stage cost on u plus the proximal term λ‖u − ū‖² that damps the
                 // real-time iteration (it vanishes at a converged iterate).
-                for c in 0..2 {
-                    a.p[Self::uc(k) + c] = 2.0 * (sp.r[c] + PROX[c]);
-                    a.q[Self::uc(k) + c] = -2.0 * PROX[c] * self.us[k][c];
+                for c in 0..nu {
+                    a.p[uc(k) + c] = 2.0 * (sp.r[c] + PROX[c]);
+                    a.q[uc(k) + c] = -2.0 * PROX[c] * self.us[k][c];
                 }
             }
         }
         for (k, c) in d.lin_p.iter().enumerate().take(n + 1) {
-            a.q[Self::xc(k)] += c[0];
-            a.q[Self::xc(k) + 1] += c[1];
+            a.q[xc(k)] += c[0];
+            a.q[xc(k) + 1] += c[1];
         }
         // One slack for all N + 1 steps: N + 1 times the per-step penalty, so that it
         // still outweighs the liveness slacks of every step together (exact penalty).
@@ -436,7 +449,7 @@ impl Ocp {
         // Zero cone.
         if fixed {
             for c in 0..3 {
-                a.a(row, Self::xc(0) + c, 1.0);
+                a.a(row, xc(0) + c, 1.0);
                 a.b[row] = d.anchor[c];
                 row += 1;
             }
@@ -447,14 +460,14 @@ impl Ocp {
             for r in 0..3 {
                 let mut rhs = f[r];
                 for c in 0..3 {
-                    a.a(row, Self::xc(k) + c, -am[r][c]);
+                    a.a(row, xc(k) + c, -am[r][c]);
                     rhs -= am[r][c] * xb[c];
                 }
-                for c in 0..2 {
-                    a.a(row, Self::uc(k) + c, -bm[r][c]);
+                for c in 0..nu {
+                    a.a(row, uc(k) + c, -bm[r][c]);
                     rhs -= bm[r][c] * ub[c];
                 }
-                a.a(row, Self::xc(k + 1) + r, 1.0);
+                a.a(row, xc(k + 1) + r, 1.0);
                 a.b[row] = rhs;
                 row += 1;
             }
@@ -462,23 +475,30 @@ impl Ocp {
         // Non-negative cone.
         if !fixed {
             let th = nearest_angle(d.anchor[2], self.xs[0][2]);
-            a.a(row, Self::xc(0) + 2, 1.0);
+            a.a(row, xc(0) + 2, 1.0);
             a.b[row] = th + sp.tube.1;
             row += 1;
-            a.a(row, Self::xc(0) + 2, -1.0);
+            a.a(row, xc(0) + 2, -1.0);
             a.b[row] = -th + sp.tube.1;
             row += 1;
         }
         for k in 0..n {
-            for c in 0..2 {
+            for c in 0..nu {
                 // Input box ∩ trust region around the linearisation point.
                 let (lo, hi) = (sp.u_bounds[c][0], sp.u_bounds[c][1]);
                 let ub = self.us[k][c].clamp(lo, hi);
-                a.a(row, Self::uc(k) + c, 1.0);
+                a.a(row, uc(k) + c, 1.0);
                 a.b[row] = hi.min(ub + TRUST[c]);
                 row += 1;
-                a.a(row, Self::uc(k) + c, -1.0);
+                a.a(row, uc(k) + c, -1.0);
                 a.b[row] = -(lo.max(ub - TRUST[c]));
+                row += 1;
+            }
+            for (arow, b) in &sp.u_rows {
+                for c in 0..nu {
+                    a.a(row, uc(k) + c, arow[c]);
+                }
+                a.b[row] = *b;
                 row += 1;
             }
         }
@@ -489,7 +509,7 @@ impl Ocp {
         }
         let first = usize::from(fixed);
         for k in first..=n {
-            let x = Self::xc(k);
+            let x = xc(k);
             let p = [self.xs[k][0], self.xs[k][1]];
             // Local constraints as half-planes nᵀp ≤ rhs at the iterate, with their margin.
             self.local.clear();
@@ -561,7 +581,7 @@ impl Ocp {
                 for &(_, c, sign) in faces.iter().take(CONS_SLOTS) {
                     // Pattern fixed: every slot touches x, y and θ of step k.
                     for cc in 0..3 {
-                        a.a(row, Self::xc(k) + cc, if cc == c { sign } else { 0.0 });
+                        a.a(row, xc(k) + cc, if cc == c { sign } else { 0.0 });
                     }
                     a.a(row, s_cons(k), -1.0);
                     a.b[row] = sign * w[c] + sp.consistency[c];
@@ -573,20 +593,20 @@ impl Ocp {
         if !fixed {
             a.b[row] = sp.tube.0;
             row += 1;
-            a.a(row, Self::xc(0), -1.0);
+            a.a(row, xc(0), -1.0);
             a.b[row] = -d.anchor[0];
             row += 1;
-            a.a(row, Self::xc(0) + 1, -1.0);
+            a.a(row, xc(0) + 1, -1.0);
             a.b[row] = -d.anchor[1];
             row += 1;
         }
         a.a(row, s_term, -1.0);
         a.b[row] = d.gamma.unwrap_or(100.0);
         row += 1;
-        a.a(row, Self::xc(n), -1.0);
+        a.a(row, xc(n), -1.0);
         a.b[row] = -d.goal[0];
         row += 1;
-        a.a(row, Self::xc(n) + 1, -1.0);
+        a.a(row, xc(n) + 1, -1.0);
         a.b[row] = -d.goal[1];
         let _ = row;
 
@@ -621,11 +641,11 @@ impl Ocp {
         out.max_safe_slack = safe.max(0.0);
         out.max_soft_slack = soft;
         for k in 0..n {
-            let u = [z[Self::uc(k)], z[Self::uc(k) + 1]];
-            self.us[k] = [
-                u[0].clamp(sp.u_bounds[0][0], sp.u_bounds[0][1]),
-                u[1].clamp(sp.u_bounds[1][0], sp.u_bounds[1][1]),
-            ];
+            let mut u = [0.0; 3];
+            for c in 0..nu {
+                u[c] = z[uc(k) + c].clamp(sp.u_bounds[c][0], sp.u_bounds[c][1]);
+            }
+            self.us[k] = u;
         }
         self.rollout(x0);
         if cons {

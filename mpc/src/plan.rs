@@ -32,7 +32,7 @@ impl Plan {
         Self {
             k,
             states: vec![x; horizon + 1],
-            inputs: vec![[0.0, 0.0]; horizon],
+            inputs: vec![[0.0; 3]; horizon],
         }
     }
 
@@ -47,7 +47,7 @@ impl Plan {
                 .map(|i| self.state_at(self.k + (off + i) as u64))
                 .collect(),
             inputs: (0..n)
-                .map(|i| self.inputs.get(off + i).copied().unwrap_or([0.0, 0.0]))
+                .map(|i| self.inputs.get(off + i).copied().unwrap_or([0.0; 3]))
                 .collect(),
         }
     }

@@ -139,8 +139,8 @@ impl TickOutput {
     /// tick on every pair shares a pair of plans.
     pub fn announce(k: u64, x: &State, horizon: usize) -> Self {
         Self {
-            u: [0.0, 0.0],
-            u_nominal: [0.0, 0.0],
+            u: [0.0; 3],
+            u_nominal: [0.0; 3],
             plan: Plan::stationary(k, *x, horizon),
             warm_start: None,
             status: TickStatus::Solved,

@@ -1,6 +1,10 @@
 //! The tube of Stage 2: ancillary controller K (eq. 9), RPI set H (Assumption 2) and the
 //! tightened sets X̂ = X ⊖ H, Û = U ⊖ ΔU (eq. 12).
 //!
+//! This page derives the unicycle's tube; the omnidirectional robot's, a simpler one,
+//! is in [`crate::tube_omni`] and fills the same [`Tube`] (r_p, h_θ, ΔU) with its own
+//! law ([`Tube::omni`]).
+//!
 //! # Derivation
 //! Let x̄ = (p̄, θ̄) be the nominal state with nominal input ū = (v̄, ω̄) and x = (p, θ) the
 //! true state. Express the error in the nominal's body frame,
@@ -50,7 +54,11 @@
 //! (18a) again), and that is what is lost when the robot is slow or the input saturates:
 //! the optimiser then picks another x[k|k] in the tube, or the tick falls back.
 
-use crate::model::{discretise, wrap_angle, Input, Integrator, State, Unicycle};
+use crate::config::{ConfigError, ControllerConfig, ControllerKind};
+use crate::model::{
+    discretise, wrap_angle, Input, InputSet, Integrator, RobotModel, State, Unicycle,
+};
+use crate::tube_omni::OmniLaw;
 
 /// Ancillary controller gains and the tube they give.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,8 +85,12 @@ pub struct Tube {
     pub r_p: f64,
     /// Heading half-width h_θ [rad].
     pub h_theta: f64,
-    /// ΔU = (Δv, Δω): the largest |K e| over the tube.
+    /// ΔU = (Δv, Δω): the largest |K e| over the tube (omni robot: Δv bounds the
+    /// norm of the body-velocity correction, see [`crate::tube_omni`]).
     pub du: [f64; 2],
+    /// The omnidirectional robot's ancillary law; `None`: the unicycle's (the gains
+    /// above).
+    pub omni: Option<OmniLaw>,
 }
 
 /// Why no tube could be built.
@@ -109,6 +121,7 @@ impl Tube {
             r_p: 0.0,
             h_theta: 0.0,
             du: [0.0; 2],
+            omni: None,
         }
     }
 
@@ -137,6 +150,25 @@ impl Tube {
             [0.5 * v_max, v_max],
             2.0,
         )
+    }
+
+    /// The tube of a configuration: the unicycle's ([`Tube::design`]) or the omni
+    /// robot's ([`Tube::design_omni`]) under DI-DTMPC, [`Tube::none`] for DMPC.
+    ///
+    /// # Errors
+    /// [`ConfigError`] (key `disturbance`) when no tube exists for the disturbance bound
+    /// at this sampling period and speed limit.
+    pub fn for_config(c: &ControllerConfig) -> Result<Self, ConfigError> {
+        let tube = match (c.kind, c.model) {
+            (ControllerKind::Dmpc, _) => return Ok(Self::none()),
+            (ControllerKind::DiDtmpc, RobotModel::Unicycle) => {
+                Self::design(c.disturbance, c.dt, c.v_bounds[1], c.integrator)
+            }
+            (ControllerKind::DiDtmpc, RobotModel::Omni3(m)) => {
+                Self::design_omni(c.disturbance, c.dt, c.integrator, &m, &c.input_set())
+            }
+        };
+        tube.map_err(|e| ConfigError::new("disturbance", e.to_string()))
     }
 
     /// Designs the tube for explicit gains `[k_x, k_y, k_θ]`, design speed `v_design`,
@@ -232,6 +264,7 @@ impl Tube {
             r_p,
             h_theta,
             du: [k_x * r_p, k_y * v_design * r_p + k_theta * h_theta],
+            omni: None,
         })
     }
 
@@ -246,16 +279,18 @@ impl Tube {
         ]
     }
 
-    /// The ancillary correction K(x, x̄) of eq. (9) (not saturated).
+    /// The unicycle's ancillary correction K(x, x̄) of eq. (9) (not saturated; v_y = 0).
     pub fn feedback(&self, x: &State, nominal: &State) -> Input {
         let e = Self::error(x, nominal);
         [
             -self.k_x * e[0],
             -self.k_y * self.v_design * e[1] - self.k_theta * e[2],
+            0.0,
         ]
     }
 
-    /// Control law (19): sat_U(ū + K(x, x̄)), with U = `v_bounds` × `omega_bounds`.
+    /// The unicycle's control law (19): sat_U(ū + K(x, x̄)), with
+    /// U = `v_bounds` × `omega_bounds`.
     pub fn control(
         &self,
         x: &State,
@@ -266,20 +301,36 @@ impl Tube {
     ) -> Input {
         let du = self.feedback(x, nominal);
         saturate(
-            [u_nominal[0] + du[0], u_nominal[1] + du[1]],
+            [u_nominal[0] + du[0], u_nominal[1] + du[1], 0.0],
             v_bounds,
             omega_bounds,
         )
     }
+
+    /// Control law (19) of either model, saturated into `u_set`: the unicycle's
+    /// [`Tube::control`] (its box), or the omni robot's [`OmniLaw::control`].
+    pub fn control_in(
+        &self,
+        x: &State,
+        nominal: &State,
+        u_nominal: &Input,
+        u_set: &InputSet,
+    ) -> Input {
+        match &self.omni {
+            None => self.control(x, nominal, u_nominal, u_set.boxes[0], u_set.boxes[1]),
+            Some(law) => u_set.saturate(law.control(x, nominal, u_nominal)),
+        }
+    }
 }
 
-/// Clamps an input into U; non-finite components become 0 clamped into U.
+/// Clamps a unicycle's input into U; non-finite components become 0 clamped into U; v_y
+/// is 0.
 pub fn saturate(u: Input, v_bounds: [f64; 2], omega_bounds: [f64; 2]) -> Input {
     let c = |v: f64, b: [f64; 2]| {
         let v = if v.is_finite() { v } else { 0.0 };
         v.max(b[0]).min(b[1])
     };
-    [c(u[0], v_bounds), c(u[1], omega_bounds)]
+    [c(u[0], v_bounds), c(u[1], omega_bounds), 0.0]
 }
 
 fn closed_loop(v: f64, w: f64, dt: f64, integ: Integrator, k: &[[f64; 3]; 2]) -> [[f64; 3]; 3] {
@@ -411,7 +462,7 @@ mod tests {
                 nominal[1] + s * e[0] + c * e[1],
                 th + e[2],
             ];
-            let u = t.control(&x, &nominal, &[v, w], [0.0, 0.5], [-6.3, 6.3]);
+            let u = t.control(&x, &nominal, &[v, w, 0.0], [0.0, 0.5], [-6.3, 6.3]);
             let d = [wb[0] * rng.unit(), wb[1] * rng.unit(), wb[2] * rng.unit()];
             let xt = step(&x, &u, 0.2, Integrator::Rk4);
             let xt = [xt[0] + d[0], xt[1] + d[1], xt[2] + d[2]];
@@ -429,9 +480,9 @@ mod tests {
 
     #[test]
     fn saturation_keeps_inputs_in_u() {
-        let u = saturate([0.7, f64::NAN], [0.0, 0.5], [-1.0, 1.0]);
-        assert_eq!(u, [0.5, 0.0]);
-        let u = saturate([-0.1, -3.0], [0.0, 0.5], [-1.0, 1.0]);
-        assert_eq!(u, [0.0, -1.0]);
+        let u = saturate([0.7, f64::NAN, 0.0], [0.0, 0.5], [-1.0, 1.0]);
+        assert_eq!(u, [0.5, 0.0, 0.0]);
+        let u = saturate([-0.1, -3.0, 0.0], [0.0, 0.5], [-1.0, 1.0]);
+        assert_eq!(u, [0.0, -1.0, 0.0]);
     }
 }
