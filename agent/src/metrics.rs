@@ -106,6 +106,9 @@ pub struct Metrics {
     pub max_workspace_violation: f64,
     /// Ticks (robot-ticks) that fell back.
     pub fallback_ticks: usize,
+    /// Largest distance between the robots of a `connectivity` pair in continuous time
+    /// [m] (the arcs, and the samples); `None` without pairs.
+    pub max_connectivity_distance: Option<f64>,
 }
 
 impl Metrics {
@@ -159,6 +162,14 @@ impl Metrics {
                 "input outside bounds by {:.3e}",
                 self.max_input_violation
             ));
+        }
+        if let (Some(c), Some(d)) = (&s.connectivity, self.max_connectivity_distance) {
+            if d > c.max_distance + eps {
+                v.push(format!(
+                    "connectivity: a pair {d:.4} m apart > max_distance {}",
+                    c.max_distance
+                ));
+            }
         }
         if self.max_workspace_violation > eps {
             v.push(format!(
@@ -257,7 +268,21 @@ pub fn evaluate(s: &Scenario, records: &[TickRecord], final_states: &[(u32, Stat
         None
     };
     let fallback_ticks = robots.iter().map(|r| r.fallback_ticks).sum();
-    let c = continuous(s, &arcs(s, records, final_states));
+    let arcs = arcs(s, records, final_states);
+    let c = continuous(s, &arcs);
+    let max_connectivity_distance = s.connectivity.as_ref().map(|cn| {
+        let mut worst: f64 = 0.0;
+        for p in &cn.pairs {
+            if let (Some(a), Some(b)) = (arcs.get(&p[0]), arcs.get(&p[1])) {
+                for (xa, xb) in a.iter().zip(b.iter()) {
+                    if let (Some(xa), Some(xb)) = (xa, xb) {
+                        worst = worst.max(dist2(xa, xb));
+                    }
+                }
+            }
+        }
+        worst
+    });
     Metrics {
         robots,
         mean_travel_time,
@@ -268,6 +293,7 @@ pub fn evaluate(s: &Scenario, records: &[TickRecord], final_states: &[(u32, Stat
         max_input_violation: max_input_violation.max(0.0),
         max_workspace_violation: c.max_workspace_violation.max(0.0),
         fallback_ticks,
+        max_connectivity_distance,
     }
 }
 

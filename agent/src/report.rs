@@ -168,6 +168,15 @@ pub fn table(summary: &Summary, _metrics: &Metrics) -> String {
         format!("{:.1e} m", f.max_workspace_violation),
         ok(f.max_workspace_violation <= 1e-9)
     );
+    if let (Some(c), Some(d)) = (&s.connectivity, f.max_connectivity_distance) {
+        let _ = writeln!(
+            o,
+            "max connected distance  {:>9}  (max_distance {} m) {}",
+            format!("{d:.4} m"),
+            c.max_distance,
+            ok(d <= c.max_distance + 1e-9)
+        );
+    }
     let _ = writeln!(o, "fallback ticks          {:>9}", f.fallback_ticks);
     for (name, q) in [
         ("stage 1", f.solve_time_ms.stage1),

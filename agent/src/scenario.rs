@@ -15,7 +15,7 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-use tubefleet_mpc::{ControllerConfig, ControllerConfigBuilder, Omni3, RobotModel};
+use tubefleet_mpc::{Connectivity, ControllerConfig, ControllerConfigBuilder, Omni3, RobotModel};
 pub use tubefleet_mpc::{ControllerKind, Integrator, Obstacle, Stage2Init};
 
 // The file's names of the controller's enums and the obstacle table, for serde
@@ -73,6 +73,17 @@ mod obstacle_list {
             .map(|o| o.0)
             .collect())
     }
+}
+
+/// The scenario file's `connectivity` table: the listed pairs of robot ids stay within
+/// `max_distance` of each other (enforced in Stage 2, checked by `fleet sim`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConnectivitySpec {
+    /// ξ \[m\].
+    pub max_distance: f64,
+    /// Pairs of robot ids.
+    pub pairs: Vec<[u32; 2]>,
 }
 
 /// The scenario file's `model` key.
@@ -203,6 +214,9 @@ pub struct Scenario {
     /// Distance to the goal position that counts as arrived \[m\].
     #[serde(default = "default_goal_tolerance")]
     pub goal_tolerance: f64,
+    /// Pairs of robots that must stay within a distance (default none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub connectivity: Option<ConnectivitySpec>,
     /// Circular obstacles.
     #[serde(default, rename = "obstacle", with = "obstacle_list")]
     pub obstacles: Vec<Obstacle>,
@@ -274,6 +288,10 @@ impl Scenario {
             .goal_tolerance(self.goal_tolerance)
             .obstacles(self.obstacles.clone())
             .max_neighbours(self.robots.len().saturating_sub(1).min(8))
+            .connectivity(self.connectivity.as_ref().map(|c| Connectivity {
+                max_distance: c.max_distance,
+                pairs: c.pairs.clone(),
+            }))
     }
 
     /// The robot model of the `model` key and its parameters (an omni3 key that is
@@ -520,6 +538,32 @@ impl Scenario {
                         return Err(invalid(
                             format!("robot[{i}].{what}"),
                             format!("{d:.3} m from robot[{j}].{what}, closer than g_min"),
+                        ));
+                    }
+                }
+            }
+        }
+        if let Some(c) = &self.connectivity {
+            if !(c.max_distance.is_finite() && c.max_distance > self.g_min) {
+                return Err(invalid("connectivity.max_distance", "must be > g_min"));
+            }
+            if c.pairs.is_empty() {
+                return Err(invalid("connectivity.pairs", "lists no pair"));
+            }
+            for (i, p) in c.pairs.iter().enumerate() {
+                let key = format!("connectivity.pairs[{i}]");
+                let (Some(a), Some(b)) = (self.robot(p[0]), self.robot(p[1])) else {
+                    return Err(invalid(key, "names a robot id that is not in the fleet"));
+                };
+                if p[0] == p[1] {
+                    return Err(invalid(key, "a pair needs two different robots"));
+                }
+                for (what, x, y) in [("starts", a.start, b.start), ("goals", a.goal, b.goal)] {
+                    let d = (x[0] - y[0]).hypot(x[1] - y[1]);
+                    if d > c.max_distance {
+                        return Err(invalid(
+                            key,
+                            format!("the {what} are {d:.3} m apart, more than max_distance"),
                         ));
                     }
                 }
@@ -812,6 +856,27 @@ goal = [1.8, 1.8, 0.0]
                 "name = \"base\"",
                 "name = \"base\"\nmodel = \"omni3\"\nwheel_radius = 0.03\nbase_radius = -0.1\nwheel_speed_max = 20.0",
                 "base_radius",
+            ),
+            // Connectivity pairs: robots of the fleet, within max_distance at both ends.
+            (
+                "g_min = 0.25",
+                "g_min = 0.25\nconnectivity = { max_distance = 1.9, pairs = [[1, 3]] }",
+                "connectivity.pairs[0]",
+            ),
+            (
+                "g_min = 0.25",
+                "g_min = 0.25\nconnectivity = { max_distance = 1.5, pairs = [[1, 2]] }",
+                "connectivity.pairs[0]",
+            ),
+            (
+                "g_min = 0.25",
+                "g_min = 0.25\nconnectivity = { max_distance = 0.2, pairs = [[1, 2]] }",
+                "connectivity.max_distance",
+            ),
+            (
+                "g_min = 0.25",
+                "g_min = 0.25\nconnectivity = { max_distance = 1.9, pairs = [] }",
+                "connectivity.pairs",
             ),
             // omni3 drives backwards and sideways: v_min < 0.
             (

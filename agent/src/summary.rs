@@ -17,6 +17,7 @@
 //!     "min_obstacle_clearance_samples": 0.13 | null,
 //!     "max_input_violation": 0.0, "max_workspace_violation": 0.0,
 //!     "fallback_ticks": 0,                     // robot-ticks that fell back
+//!     "max_connectivity_distance": 1.42,       // only with `connectivity` pairs
 //!     "solve_time_ms": { "stage1": { "median", "p99", "max" } | null,
 //!                        "stage2": {...}, "total": {...} },
 //!     "all_reached": true, "safe": true
@@ -96,6 +97,10 @@ pub struct FleetSummary {
     pub max_workspace_violation: f64,
     /// Robot-ticks that fell back to the shifted previous plan.
     pub fallback_ticks: usize,
+    /// Largest distance between the robots of a `connectivity` pair in continuous time
+    /// \[m\]; absent without pairs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_connectivity_distance: Option<f64>,
     /// Solve-time quantiles \[ms\].
     pub solve_time_ms: SolveTimes,
     /// Every robot arrived.
@@ -265,6 +270,7 @@ impl Summary {
                 max_input_violation: m.max_input_violation,
                 max_workspace_violation: m.max_workspace_violation,
                 fallback_ticks: m.fallback_ticks,
+                max_connectivity_distance: m.max_connectivity_distance,
                 solve_time_ms: SolveTimes::of(&res.records),
                 all_reached: m.all_reached(),
                 safe: violations.is_empty(),

@@ -1,7 +1,8 @@
 //! The paper's case study 2 on three-wheel omnidirectional robots (`model = "omni3"`):
 //! the scenario files parse with the paper's parameters and our fixed poses, and in lock
 //! step every robot arrives with nothing violated (in continuous time, the wheel limits
-//! included).
+//! included); the connectivity pairs stay within ξ, which they would not without the
+//! constraint.
 
 use tubefleet_agent::metrics::evaluate;
 use tubefleet_agent::scenario::{ModelName, Scenario};
@@ -86,11 +87,43 @@ fn omni_collision_scenario_arrives_without_violations() {
 }
 
 #[test]
-fn omni_connectivity_scenarios_arrive_without_violations() {
-    for name in [
-        "paper-omni-connectivity-xi1.5",
-        "paper-omni-connectivity-xi2.0",
+fn omni_connectivity_scenarios_arrive_without_violations_and_keep_the_pairs() {
+    for (name, xi) in [
+        ("paper-omni-connectivity-xi1.5", 1.5),
+        ("paper-omni-connectivity-xi2.0", 2.0),
     ] {
-        arrives_without_violations(&scenario(name));
+        let s = scenario(name);
+        let c = s
+            .connectivity
+            .clone()
+            .unwrap_or_else(|| panic!("{name}: no pairs"));
+        assert_eq!((c.max_distance, c.pairs), (xi, vec![[1, 2], [2, 3]]));
+        let m = arrives_without_violations(&s);
+        let d = m.max_connectivity_distance.unwrap_or(f64::INFINITY);
+        assert!(d <= xi, "{name}: a pair came {d} m apart");
     }
+}
+
+/// Without the constraint the chain of the ξ = 1.5 file comes apart: the enforced run is
+/// not connected by accident.
+#[test]
+fn without_the_constraint_the_chain_comes_further_apart() {
+    let mut s = scenario("paper-omni-connectivity-xi1.5");
+    s.connectivity = None;
+    let r = sim::run(&s, SimOptions::default()).unwrap_or_else(|e| panic!("{e}"));
+    let mut worst: f64 = 0.0;
+    for k in r.records.iter().map(|t| t.k) {
+        let at = |id: u32| {
+            r.records
+                .iter()
+                .find(|t| t.k == k && t.robot == id)
+                .map(|t| t.x)
+                .unwrap_or_else(|| panic!("no record"))
+        };
+        for [a, b] in [[1, 2], [2, 3]] {
+            let (p, q) = (at(a), at(b));
+            worst = worst.max((p[0] - q[0]).hypot(p[1] - q[1]));
+        }
+    }
+    assert!(worst > 1.7, "unconstrained pairs only {worst} m apart");
 }

@@ -58,6 +58,17 @@ impl Stage2Init {
     }
 }
 
+/// The connectivity requirement (scenario key `connectivity`): every listed pair of
+/// robots stays within `max_distance` of each other (case study 2 of the paper; see
+/// [`crate::connectivity`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Connectivity {
+    /// ξ \[m\]: the largest distance between the robots of a pair.
+    pub max_distance: f64,
+    /// The pairs of robot ids.
+    pub pairs: Vec<[u32; 2]>,
+}
+
 /// A circular obstacle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Obstacle {
@@ -128,6 +139,7 @@ pub struct ControllerConfig {
     pub(crate) max_neighbours: usize,
     pub(crate) relaxable: Option<f64>,
     pub(crate) stage2_init: Stage2Init,
+    pub(crate) connectivity: Option<Connectivity>,
 }
 
 impl ControllerConfig {
@@ -163,6 +175,7 @@ impl ControllerConfig {
                 max_neighbours: 8,
                 relaxable: None,
                 stage2_init: Stage2Init::Shifted,
+                connectivity: None,
             },
         }
     }
@@ -235,6 +248,10 @@ impl ControllerConfig {
     /// Where Stage 2's SQP starts.
     pub fn stage2_init(&self) -> Stage2Init {
         self.stage2_init
+    }
+    /// The connectivity requirement, if any.
+    pub fn connectivity(&self) -> Option<&Connectivity> {
+        self.connectivity.as_ref()
     }
     /// Distance to the goal that the terminal ball is sized from \[m\].
     pub fn goal_tolerance(&self) -> f64 {
@@ -314,6 +331,8 @@ impl ControllerConfigBuilder {
         relaxable: Option<f64>;
         /// Where Stage 2's SQP starts (`stage2_init`).
         stage2_init: Stage2Init;
+        /// Pairs held within a distance (`connectivity`); `None`: none.
+        connectivity: Option<Connectivity>;
     }
 
     /// Checks every value and returns the configuration.
@@ -423,6 +442,18 @@ impl ControllerConfigBuilder {
                 c.v_bounds[0] < 0.0,
                 "v_bounds",
                 "an omni3 robot's v_x and v_y both range over v_bounds: v_min must be < 0",
+            )?;
+        }
+        if let Some(cn) = &c.connectivity {
+            check(
+                cn.max_distance.is_finite() && cn.max_distance > c.g_min,
+                "connectivity",
+                "max_distance must be finite and > g_min",
+            )?;
+            check(
+                cn.pairs.iter().all(|p| p[0] != p[1]),
+                "connectivity",
+                "a pair needs two different robots",
             )?;
         }
         check(

@@ -57,7 +57,7 @@ use std::collections::BTreeMap;
 use crate::config::{ConfigError, ControllerConfig, ControllerKind, Stage2Init};
 use crate::coupling::{Neighbour, ROWS_PER_NEIGHBOUR};
 use crate::model::{self, Input, InputSet, RobotModel, State};
-use crate::ocp::{Kind, NbRow, Ocp, OcpData, OcpSpec};
+use crate::ocp::{ConnRow, Kind, NbRow, Ocp, OcpData, OcpSpec};
 use crate::plan::Plan;
 use crate::tick::{FallbackReason, StageReport, TickOutput, TickStatus};
 use crate::tube::Tube;
@@ -105,6 +105,10 @@ pub struct Controller {
     /// [`Controller::settle_radius`] [m].
     pub(crate) settle: f64,
     pub(crate) nb_rows: Vec<Option<NbRow>>,
+    /// The connectivity partners of this robot ([`crate::connectivity`]).
+    pub(crate) conn_partners: Vec<u32>,
+    /// Their cones of this tick, `[κ · partners + slot]`.
+    pub(crate) conn_rows: Vec<Option<ConnRow>>,
     pub(crate) rh_terms: Vec<[f64; 2]>,
     pub(crate) last_distance: Option<f64>,
     pub(crate) blocked_ticks: u32,
@@ -139,6 +143,7 @@ impl Controller {
         };
         let q_terminal = c.q.map(|v| v * TERMINAL_WEIGHT);
         let u_hat = tube.tightened(&u_set);
+        let partners = Self::partners_of(c, id);
         let base = OcpSpec {
             kind: Kind::Stage1,
             n: c.horizon,
@@ -153,6 +158,7 @@ impl Controller {
             u_bounds: u_set.boxes,
             u_rows: u_set.rows.clone(),
             neighbour_rows: 0,
+            conn_slots: 0,
             consistency: c.consistency,
             tube: (tube.r_p, tube.h_theta),
             // Stage 1 is a warm start, not a safety constraint: its δ-tightened sets are
@@ -172,6 +178,7 @@ impl Controller {
                     u_bounds: u_hat.boxes,
                     u_rows: u_hat.rows,
                     neighbour_rows: ROWS_PER_NEIGHBOUR * c.max_neighbours,
+                    conn_slots: partners.len(),
                     relaxable,
                     ..base
                 }),
@@ -185,6 +192,7 @@ impl Controller {
                     obstacles: obstacles(dmpc_margin),
                     workspace: tighten(dmpc_margin),
                     neighbour_rows: ROWS_PER_NEIGHBOUR * c.max_neighbours,
+                    conn_slots: partners.len(),
                     relaxable: c.relaxable.unwrap_or(dmpc_margin),
                     ..base
                 }),
@@ -195,7 +203,7 @@ impl Controller {
             RobotModel::Omni3(_) => u_set.max_speed(),
         };
         let step = v_max * c.dt;
-        Ok(Self {
+        let ctl = Self {
             cfg: cfg.clone(),
             id,
             goal,
@@ -217,13 +225,22 @@ impl Controller {
             hold_for: Vec::new(),
             settle: tube.r_p.max(0.25 * step),
             nb_rows: vec![None; (c.horizon + 1) * ROWS_PER_NEIGHBOUR * c.max_neighbours],
+            conn_rows: vec![None; (c.horizon + 1) * partners.len()],
+            conn_partners: partners,
             rh_terms: vec![[0.0; 2]; c.horizon + 1],
             last_distance: None,
             blocked_ticks: 0,
             stalled_ticks: 0,
             last_needed_slack: false,
             escape_until: 0,
-        })
+        };
+        if ctl.connectivity_radius().is_some_and(|r| r <= 0.0) {
+            return Err(ConfigError::new(
+                "connectivity",
+                "max_distance leaves no room beyond the tube and the margins",
+            ));
+        }
+        Ok(ctl)
     }
 
     /// This robot's id.
@@ -308,6 +325,7 @@ impl Controller {
             gamma,
             warm: &[],
             neighbours: &[],
+            conn: &[],
             lin_p: &[],
             discs: &standing,
             fallback_us: &[],
@@ -371,6 +389,11 @@ impl Controller {
             }
         }
         let mut coupled = self.neighbour_rows(k, x, neighbours);
+        for id in self.connectivity_rows(k, x, neighbours) {
+            if !self.hold_for.contains(&id) {
+                self.hold_for.push(id);
+            }
+        }
         coupled.extend_from_slice(&self.hold_for);
         if self.tracking_lost(k, x) {
             return self.stop_here(k, x, warm_start, coupled);
@@ -466,6 +489,7 @@ impl Controller {
             gamma,
             warm: &warm_states,
             neighbours: &self.nb_rows,
+            conn: &self.conn_rows,
             lin_p: &self.rh_terms,
             discs: &[],
             fallback_us: &fallback_us,

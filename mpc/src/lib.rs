@@ -16,6 +16,7 @@
 //! - [`plan`], [`tick`]: what a tick takes and produces;
 //! - [`coupling`]: which neighbours are coupled and the separating half-planes — the
 //!   safety argument for robot pairs;
+//! - [`connectivity`]: pairs that must stay within a distance (case study 2);
 //! - [`liveness`]: arrival and the deadlock rules;
 //! - [`controller`]: one robot's tick, Stage 1 → Stage 2 → control law (19), and the
 //!   fallback.
@@ -37,6 +38,7 @@
 #![warn(missing_docs)]
 
 pub mod config;
+pub mod connectivity;
 pub mod controller;
 pub mod coupling;
 pub mod liveness;
@@ -49,7 +51,8 @@ pub mod tube;
 pub mod tube_omni;
 
 pub use config::{
-    ConfigError, ControllerConfig, ControllerConfigBuilder, ControllerKind, Obstacle, Stage2Init,
+    ConfigError, Connectivity, ControllerConfig, ControllerConfigBuilder, ControllerKind, Obstacle,
+    Stage2Init,
 };
 pub use controller::Controller;
 pub use coupling::{Neighbour, NeighbourRole, NEIGHBOUR_HYSTERESIS};

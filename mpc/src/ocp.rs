@@ -124,6 +124,8 @@ pub struct OcpSpec {
     pub u_rows: Vec<([f64; 3], f64)>,
     /// Neighbour row slots per step (`[κ · neighbour_rows + slot]` in [`OcpData::neighbours`]).
     pub neighbour_rows: usize,
+    /// Connectivity cones per step (`[κ · conn_slots + slot]` in [`OcpData::conn`]).
+    pub conn_slots: usize,
     /// Consistency half-widths (Stage 2).
     pub consistency: [f64; 3],
     /// Tube: position radius and heading half-width of (18a) (Stage 2).
@@ -131,6 +133,15 @@ pub struct OcpSpec {
     /// How far [m] an obstacle radius or workspace side may be relaxed towards the
     /// anchor when the anchor is already inside it (see [`Ocp::obstacle_radius`]).
     pub relaxable: f64,
+}
+
+/// One connectivity row at one step: ‖p − centre‖ ≤ radius (a second-order cone).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConnRow {
+    /// Centre [m].
+    pub centre: [f64; 2],
+    /// Radius [m].
+    pub radius: f64,
 }
 
 /// One neighbour row at one step: nᵀp ≤ rhs (rhs without the buffer).
@@ -155,6 +166,8 @@ pub struct OcpData<'a> {
     pub warm: &'a [State],
     /// Neighbour rows, `[κ · neighbour_rows + slot]`, κ = 0..=N.
     pub neighbours: &'a [Option<NbRow>],
+    /// Connectivity cones, `[κ · conn_slots + slot]`, κ = 0..=N (short or empty: none).
+    pub conn: &'a [Option<ConnRow>],
     /// Extra linear cost on p_κ, κ = 0..=N (empty: none).
     pub lin_p: &'a [[f64; 2]],
     /// Obstacle discs of this solve only, beside the spec's (centre, tightened radius):
@@ -236,7 +249,7 @@ impl Ocp {
                 + nslack
                 + safe_steps * per_step
                 + if cons { CONS_SLOTS * n } else { 0 },
-            soc3: 1 + usize::from(!fixed),
+            soc3: 1 + usize::from(!fixed) + safe_steps * spec.conn_slots,
         };
         Self {
             qp: if spec.kind == Kind::Stage1 {
@@ -608,6 +621,27 @@ impl Ocp {
         row += 1;
         a.a(row, xc(n) + 1, -1.0);
         a.b[row] = -d.goal[1];
+        row += 1;
+        // Connectivity: ‖p_κ − c‖ ≤ radius + s_safe (a safety row: any slack fails the
+        // tick). An unused cone is centred on the iterate with a 1 m radius.
+        for k in usize::from(fixed)..=n {
+            for slot in 0..sp.conn_slots {
+                let cr = d.conn.get(k * sp.conn_slots + slot).copied().flatten();
+                let (centre, radius) = match cr {
+                    Some(c) => (c.centre, c.radius),
+                    None => ([self.xs[k][0], self.xs[k][1]], 1.0),
+                };
+                a.a(row, s_safe, -1.0);
+                a.b[row] = radius;
+                row += 1;
+                a.a(row, xc(k), -1.0);
+                a.b[row] = -centre[0];
+                row += 1;
+                a.a(row, xc(k) + 1, -1.0);
+                a.b[row] = -centre[1];
+                row += 1;
+            }
+        }
         let _ = row;
 
         let status = self.qp.solve();
@@ -750,6 +784,11 @@ impl Ocp {
                     .flatten()
                 {
                     v = v.max(nb.n[0] * p[0] + nb.n[1] * p[1] - nb.rhs);
+                }
+            }
+            for slot in 0..sp.conn_slots {
+                if let Some(c) = d.conn.get(k * sp.conn_slots + slot).copied().flatten() {
+                    v = v.max((p[0] - c.centre[0]).hypot(p[1] - c.centre[1]) - c.radius);
                 }
             }
             if v > worst.0 {
