@@ -109,6 +109,9 @@ pub struct Metrics {
     /// Largest distance between the robots of a `connectivity` pair in continuous time
     /// [m] (the arcs, and the samples); `None` without pairs.
     pub max_connectivity_distance: Option<f64>,
+    /// Mean Stage 1 + Stage 2 solve time of a robot-tick [ms] (the paper's "mean solve
+    /// time per input step"); `None` without solve times.
+    pub mean_solve_ms: Option<f64>,
 }
 
 impl Metrics {
@@ -294,6 +297,14 @@ pub fn evaluate(s: &Scenario, records: &[TickRecord], final_states: &[(u32, Stat
         max_workspace_violation: c.max_workspace_violation.max(0.0),
         fallback_ticks,
         max_connectivity_distance,
+        mean_solve_ms: {
+            let t: Vec<f64> = records
+                .iter()
+                .map(|r| r.stage1_ms + r.stage2_ms)
+                .filter(|t| t.is_finite())
+                .collect();
+            (!t.is_empty()).then(|| t.iter().sum::<f64>() / t.len() as f64)
+        },
     }
 }
 

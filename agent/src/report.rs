@@ -8,6 +8,16 @@
 //! 5.40 / 5.40 s, mean 6.20 s; single-stage DMPC 11.00 / 8.60 / 5.80 / 9.00 s, mean 8.60 s.
 //! The comparison is indicative: the paper solved with IPOPT in MATLAB and leaves several
 //! choices open (travel-time tolerance among them).
+//!
+//! For the omnidirectional files of case study 2 (`paper-omni-connectivity-xi1.5`,
+//! `-xi2.0`: Table II; `paper-omni-collision`: Table III; recognised by name, model
+//! omni3, DI-DTMPC and robot ids 1–3 / 1–4) the table adds the paper's rows beside this
+//! run's: each robot's cost J_i (here Σ over the run's ticks of ‖x − x_g‖²_Q + ‖u‖²_R on the
+//! true states and applied inputs, `summary.json`'s `cost`) and the mean solve time of one
+//! input step (Stage 1 + Stage 2 of a robot-tick). The paper does not say over which
+//! horizon or with which goals its J_i is summed, and its poses are those of its reference
+//! [9], which it does not give (ours: `deploy/scenarios/README.md`), so the costs are not
+//! comparable figure for figure; its times are MATLAB + IPOPT on a laptop.
 
 use std::fmt::Write as _;
 
@@ -19,6 +29,92 @@ use crate::summary::Summary;
 pub const PAPER_DI_DTMPC: [f64; 5] = [6.40, 7.60, 5.40, 5.40, 6.20];
 /// Table I, single-stage DMPC column: robots 1–4 then the mean \[s\].
 pub const PAPER_DMPC: [f64; 5] = [11.00, 8.60, 5.80, 9.00, 8.60];
+
+/// One row of the paper's Table II or III: label, J_i per robot, mean solve time [s].
+pub type PaperCostRow = (&'static str, &'static [f64], Option<f64>);
+
+/// Table II, ξ = 1.5 m: PDMPC [9] (0 inner iterations) and DI-DTMPC.
+pub const PAPER_TABLE2_XI15: [PaperCostRow; 2] = [
+    ("PDMPC [9], paper", &[104.0, 252.0, 187.0], Some(0.563)),
+    ("DI-DTMPC, paper", &[264.0, 101.0, 157.0], Some(0.999)),
+];
+/// Table II, ξ = 2.0 m.
+pub const PAPER_TABLE2_XI20: [PaperCostRow; 2] = [
+    ("PDMPC [9], paper", &[156.0, 256.0, 190.0], Some(0.568)),
+    ("DI-DTMPC, paper", &[397.0, 101.0, 160.0], Some(1.065)),
+];
+/// Table III (the paper gives no times for it).
+pub const PAPER_TABLE3: [PaperCostRow; 3] = [
+    (
+        "PDMPC [9] 0 it., paper",
+        &[562.0, 379.0, 342.0, 289.0],
+        None,
+    ),
+    (
+        "PDMPC [9] 1 it., paper",
+        &[518.0, 369.0, 332.0, 280.0],
+        None,
+    ),
+    ("DI-DTMPC, paper", &[398.0, 177.0, 123.0, 117.0], None),
+];
+
+/// The paper's Table II or III rows for this scenario, with a title, if it is one of the
+/// case-study-2 files.
+pub fn paper_cost_rows(s: &Scenario) -> Option<(&'static str, &'static [PaperCostRow])> {
+    let ids: Vec<u32> = s.robots.iter().map(|r| r.id).collect();
+    if s.model != crate::scenario::ModelName::Omni3 || s.controller != ControllerKind::DiDtmpc {
+        return None;
+    }
+    match (s.name.as_str(), ids.as_slice()) {
+        ("paper-omni-connectivity-xi1.5", [1, 2, 3]) => Some((
+            "Table II (connectivity, xi = 1.5 m)",
+            &PAPER_TABLE2_XI15[..],
+        )),
+        ("paper-omni-connectivity-xi2.0", [1, 2, 3]) => Some((
+            "Table II (connectivity, xi = 2.0 m)",
+            &PAPER_TABLE2_XI20[..],
+        )),
+        ("paper-omni-collision", [1, 2, 3, 4]) => {
+            Some(("Table III (collision)", &PAPER_TABLE3[..]))
+        }
+        _ => None,
+    }
+}
+
+/// The cost table of a case-study-2 file: the paper's rows, then this run's.
+fn cost_table(o: &mut String, summary: &Summary, metrics: &Metrics) {
+    let Some((title, rows)) = paper_cost_rows(&summary.config) else {
+        return;
+    };
+    let _ = writeln!(
+        o,
+        "{title}: cost J_i per robot and mean solve time per input step [s], the paper beside this run"
+    );
+    let mut head = format!("{:<24}", "method");
+    for r in &summary.robots {
+        let _ = write!(head, " {:>9}", format!("robot {}", r.id));
+    }
+    let _ = write!(head, " {:>9}", "time [s]");
+    let _ = writeln!(o, "{head}");
+    let _ = writeln!(o, "{}", "-".repeat(head.len()));
+    for (label, costs, time) in rows {
+        let _ = write!(o, "{label:<24}");
+        for c in costs.iter() {
+            let _ = write!(o, " {c:>9.0}");
+        }
+        let t = time.map_or_else(|| "-".into(), |t| format!("{t:.3}"));
+        let _ = writeln!(o, " {t:>9}");
+    }
+    let _ = write!(o, "{:<24}", "DI-DTMPC, this run");
+    for r in &summary.robots {
+        let _ = write!(o, " {:>9.1}", r.cost);
+    }
+    let t = metrics
+        .mean_solve_ms
+        .map_or_else(|| "-".into(), |t| format!("{:.4}", t / 1e3));
+    let _ = writeln!(o, " {t:>9}");
+    let _ = writeln!(o);
+}
 
 /// The name a controller has in scenario files.
 pub fn controller_name(k: ControllerKind) -> &'static str {
@@ -82,7 +178,7 @@ pub fn verdict(summary: &Summary) -> String {
 }
 
 /// The whole end-of-run report (several lines, ends with the verdict line).
-pub fn table(summary: &Summary, _metrics: &Metrics) -> String {
+pub fn table(summary: &Summary, metrics: &Metrics) -> String {
     let s = &summary.config;
     let paper = paper_column(s);
     let mut o = String::new();
@@ -131,6 +227,7 @@ pub fn table(summary: &Summary, _metrics: &Metrics) -> String {
     }
     let _ = writeln!(o);
     let _ = writeln!(o);
+    cost_table(&mut o, summary, metrics);
     let f = &summary.fleet;
     let ok = |good: bool| if good { "ok" } else { "VIOLATED" };
     let pair = f.closest_pair.as_ref().map_or(String::new(), |c| {
@@ -193,4 +290,38 @@ pub fn table(summary: &Summary, _metrics: &Metrics) -> String {
     }
     let _ = write!(o, "{}", verdict(summary));
     o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(name: &str) -> Scenario {
+        let p = format!(
+            "{}/../deploy/scenarios/{name}.toml",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        Scenario::from_file(&p).unwrap_or_else(|e| panic!("{p}: {e}"))
+    }
+
+    #[test]
+    fn the_case_study_2_files_get_their_tables_and_only_they() {
+        let t = |n: &str| paper_cost_rows(&file(n)).map(|(title, rows)| (title, rows.len()));
+        assert_eq!(
+            t("paper-omni-connectivity-xi1.5"),
+            Some(("Table II (connectivity, xi = 1.5 m)", 2))
+        );
+        assert_eq!(
+            t("paper-omni-connectivity-xi2.0"),
+            Some(("Table II (connectivity, xi = 2.0 m)", 2))
+        );
+        assert_eq!(
+            t("paper-omni-collision"),
+            Some(("Table III (collision)", 3))
+        );
+        assert_eq!(t("paper-sim"), None);
+        let mut dmpc = file("paper-omni-collision");
+        dmpc.controller = ControllerKind::Dmpc;
+        assert!(paper_cost_rows(&dmpc).is_none());
+    }
 }
