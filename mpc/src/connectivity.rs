@@ -107,3 +107,79 @@ impl Controller {
         missing
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::config::{Connectivity, ControllerConfig};
+    use crate::coupling::{Neighbour, NeighbourRole};
+    use crate::model::{Omni3, RobotModel, State};
+    use crate::plan::Plan;
+    use crate::Controller;
+
+    /// Two omni robots in lock step, robot 2 ahead on a short trip and robot 1 behind on
+    /// a long one: without the pair robot 1 falls 1.19 m behind robot 2 (straight lines at
+    /// equal speed); with ξ = 1.1 every sample keeps the pair within ξ − 2σ and both still
+    /// arrive.
+    #[test]
+    fn a_pair_that_would_come_apart_stays_within_xi_and_arrives() {
+        let xi = 1.1;
+        let omni = RobotModel::Omni3(Omni3 {
+            wheel_radius: 0.03,
+            base_radius: 0.15,
+            wheel_speed_max: 20.0,
+        });
+        let run = |pairs: Option<Connectivity>| {
+            let cfg = ControllerConfig::builder()
+                .model(omni)
+                .v_bounds([-0.5, 0.5])
+                .workspace([[-0.5, -0.5], [3.0, 2.0]])
+                .max_neighbours(1)
+                .connectivity(pairs)
+                .build()
+                .unwrap_or_else(|e| panic!("{e}"));
+            let starts: [State; 2] = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+            let goals: [State; 2] = [[2.0, 1.0, 0.0], [2.0, 0.0, 0.0]];
+            let mut ctl: Vec<Controller> = (0..2)
+                .map(|i| {
+                    Controller::new(&cfg, i as u32 + 1, goals[i]).unwrap_or_else(|e| panic!("{e}"))
+                })
+                .collect();
+            let mut x = starts;
+            let mut plans: Vec<Plan> = starts
+                .iter()
+                .map(|s| Plan::stationary(0, *s, cfg.horizon()))
+                .collect();
+            let mut worst: f64 = 0.0;
+            for k in 0..50u64 {
+                let mut outs = Vec::new();
+                for i in 0..2 {
+                    let nb = [Neighbour {
+                        id: 2 - i as u32,
+                        plan: &plans[1 - i],
+                        role: NeighbourRole::Cooperative,
+                    }];
+                    outs.push(ctl[i].step(k, &x[i], &nb));
+                }
+                for (i, o) in outs.into_iter().enumerate() {
+                    x[i] = omni.step(&x[i], &o.u, cfg.dt(), cfg.integrator());
+                    plans[i] = o.plan;
+                }
+                worst = worst.max((x[0][0] - x[1][0]).hypot(x[0][1] - x[1][1]));
+            }
+            let arrived =
+                (0..2).all(|i| (x[i][0] - goals[i][0]).hypot(x[i][1] - goals[i][1]) < 0.05);
+            (worst, arrived)
+        };
+        let (free, arrived) = run(None);
+        assert!(
+            arrived && free > 1.15,
+            "unconstrained: {free} m, arrived {arrived}"
+        );
+        let (held, arrived) = run(Some(Connectivity {
+            max_distance: xi,
+            pairs: vec![[1, 2]],
+        }));
+        assert!(arrived, "the connected pair did not arrive");
+        assert!(held <= xi, "the pair came {held} m apart");
+    }
+}

@@ -31,6 +31,13 @@
 //! - **Between samples** the arc a robot drives in a period is not constrained: it can
 //!   come a few millimetres nearer an obstacle than either sample. The fleet tools
 //!   measure it (`tubefleet_agent::metrics::arcs`); no constraint here bounds it yet.
+//! - **Omnidirectional robots** (`model = "omni3"`, [`model::Omni3`]): the same problems
+//!   with three input columns and the wheel-speed rows; the tube ([`tube_omni`]) is exact
+//!   for the discrete model and holds for every nominal input. The liveness rules were
+//!   written for unicycles: the go-to-goal seed drives straight at the goal and turns
+//!   meanwhile, the turn-in-place rules are off.
+//! - **Connectivity** ([`connectivity`]): configured pairs stay within ξ, by the same
+//!   split-the-difference argument as the separation rows, in continuous time.
 //! - **Liveness** ([`liveness`]) is a set of rules (tilted separating planes, wedge and
 //!   stall escapes, re-seeds), not a mechanism with an argument: robots arrive on the
 //!   scenarios measured in `docs/measurements.md`, and the acceptance table (`fleet

@@ -188,8 +188,8 @@ impl InputSet {
     /// How far `u` is outside U: the largest box or row excess (0 inside).
     pub fn violation(&self, u: &Input) -> f64 {
         let mut v: f64 = 0.0;
-        for c in 0..3 {
-            v = v.max(self.boxes[c][0] - u[c]).max(u[c] - self.boxes[c][1]);
+        for (bx, x) in self.boxes.iter().zip(u) {
+            v = v.max(bx[0] - x).max(x - bx[1]);
         }
         for (a, b) in &self.rows {
             v = v.max(a[0] * u[0] + a[1] * u[1] + a[2] * u[2] - b);
