@@ -69,6 +69,9 @@ pub struct NeighbourRules {
     pub stop_after: f64,
     /// Ticks a gone neighbour stays an obstacle.
     pub gone_hold: u64,
+    /// Robots may move sideways (`model = "omni3"`): where a stopped neighbour stands is
+    /// continued as a constant body twist (v_x, v_y, ω), not a unicycle's arc.
+    pub lateral: bool,
 }
 
 impl NeighbourRules {
@@ -82,6 +85,7 @@ impl NeighbourRules {
             stale_after: 5,
             stop_after,
             gone_hold: (60.0 / s.dt).ceil() as u64,
+            lateral: s.model != crate::scenario::ModelName::Unicycle,
         }
     }
 }
@@ -321,7 +325,12 @@ impl NeighbourTable {
                     .map_or(0, |g| g.saturating_sub(1).saturating_sub(newest.k))
                     .min(r.stale_after);
                 let (hold, extra) = if lost == 0 {
-                    (stop_point(newest, r.dt, r.stop_after), step)
+                    let stop = if r.lateral {
+                        stop_point_lateral(newest, r.dt, r.stop_after)
+                    } else {
+                        stop_point(newest, r.dt, r.stop_after)
+                    };
+                    (stop, step)
                 } else {
                     let s1 = newest.states.get(1).or(newest.states.last());
                     let reach = r.v_max * ((lost - 1) as f64 * r.dt + r.stop_after);
@@ -395,6 +404,42 @@ fn stop_point(plan: &Plan, dt: f64, after: f64) -> State {
     [x, y, wrap_angle(th)]
 }
 
+/// [`stop_point`] of a robot that can move sideways: the first two states give the
+/// constant body twist (v_x, v_y, ω) that joins them in `dt` (exactly: the displacement of
+/// a constant twist over t is R(θ₀) t·sinc(ωt/2) R(ωt/2) v), which is continued for
+/// `after` seconds. A unicycle's arc is the case v_y = 0.
+fn stop_point_lateral(plan: &Plan, dt: f64, after: f64) -> State {
+    let (Some(s0), Some(s1)) = (plan.states.first(), plan.states.get(1)) else {
+        return plan.state_at(plan.k);
+    };
+    let omega = wrap_angle(s1[2] - s0[2]) / dt;
+    // t·sinc(ωt/2) and the rotation by ωt/2 of the displacement over t.
+    let gain = |t: f64| {
+        let a = 0.5 * omega * t;
+        if a.abs() < 1e-9 {
+            t
+        } else {
+            t * a.sin() / a
+        }
+    };
+    let (s, c) = s0[2].sin_cos();
+    let (dx, dy) = (s1[0] - s0[0], s1[1] - s0[1]);
+    // Body frame at s0, then undo R(ω dt / 2) and the gain: the body velocity.
+    let (bx, by) = (c * dx + s * dy, -s * dx + c * dy);
+    let (sh, ch) = (0.5 * omega * dt).sin_cos();
+    let g = gain(dt);
+    let (vx, vy) = ((ch * bx + sh * by) / g, (-sh * bx + ch * by) / g);
+    // Displacement over `after`, rotated back to the world frame.
+    let (sa, ca) = (0.5 * omega * after).sin_cos();
+    let ga = gain(after);
+    let (px, py) = (ga * (ca * vx - sa * vy), ga * (sa * vx + ca * vy));
+    [
+        s0[0] + c * px - s * py,
+        s0[1] + s * px + c * py,
+        wrap_angle(s0[2] + omega * after),
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -410,6 +455,7 @@ mod tests {
             stale_after: 5,
             stop_after: 0.4,
             gone_hold: 10,
+            lateral: false,
         }
     }
 
@@ -566,6 +612,51 @@ mod tests {
         };
         let got = stop_point(&rev, 0.2, 0.6);
         assert!((got[0] - (s0[0] - 0.12 * s0[2].cos())).abs() < 1e-9);
+    }
+
+    #[test]
+    fn an_omni_robot_is_continued_sideways_as_well() {
+        use tubefleet_mpc::{Integrator, Omni3, RobotModel};
+        let m = RobotModel::Omni3(Omni3 {
+            wheel_radius: 0.03,
+            base_radius: 0.15,
+            wheel_speed_max: 20.0,
+        });
+        // Mostly sideways while turning.
+        let u = [0.1, 1.0, 0.3];
+        let s0 = [1.0, 2.0, 0.3];
+        let s1 = m.step(&s0, &u, 0.2, Integrator::Rk4);
+        let plan = Plan {
+            k: 7,
+            states: vec![s0, s1, s1, s1],
+            inputs: vec![u, [0.0; 3], [0.0; 3]],
+        };
+        let mut want = s0;
+        for _ in 0..60 {
+            want = m.step(&want, &u, 0.01, Integrator::Rk4);
+        }
+        let got = stop_point_lateral(&plan, 0.2, 0.6);
+        assert!(
+            (got[0] - want[0]).hypot(got[1] - want[1]) < 1e-5,
+            "{got:?} vs {want:?}"
+        );
+        assert!(wrap_angle(got[2] - want[2]).abs() < 1e-9);
+        // The unicycle rule would have continued it along its heading instead.
+        let uni = stop_point(&plan, 0.2, 0.6);
+        assert!((uni[0] - want[0]).hypot(uni[1] - want[1]) > 0.05);
+        // A unicycle's own arc is the case v_y = 0.
+        let a = [0.4, 1.5];
+        let t1 = tubefleet_mpc::model::step(&s0, &a, 0.2, Integrator::Rk4);
+        let arc = Plan {
+            k: 0,
+            states: vec![s0, t1],
+            inputs: vec![[0.4, 1.5, 0.0]],
+        };
+        let (p, q) = (
+            stop_point(&arc, 0.2, 0.6),
+            stop_point_lateral(&arc, 0.2, 0.6),
+        );
+        assert!((p[0] - q[0]).hypot(p[1] - q[1]) < 1e-6, "{p:?} vs {q:?}");
     }
 
     #[test]

@@ -60,6 +60,7 @@ fn run(kill: u64, last_plan_lost: bool, ticks: u64) -> Run {
         stale_after: 5,
         stop_after: TIMEOUT + 0.1,
         gone_hold: 300,
+        lateral: false,
     };
     let mut ctl: Vec<Controller> = s
         .robots

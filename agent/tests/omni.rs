@@ -127,3 +127,19 @@ fn without_the_constraint_the_chain_comes_further_apart() {
     }
     assert!(worst > 1.7, "unconstrained pairs only {worst} m apart");
 }
+
+/// Over a lossy exchange (a fifth of the plans lost, the agents' neighbour rules, omni
+/// stop points continued sideways) the collision scenario still arrives safely.
+#[test]
+fn omni_collision_scenario_arrives_over_a_lossy_exchange() {
+    let s = scenario("paper-omni-collision");
+    let opts = SimOptions {
+        plan_loss: 0.2,
+        ..SimOptions::default()
+    };
+    let r = sim::run(&s, opts).unwrap_or_else(|e| panic!("{e}"));
+    let m = evaluate(&s, &r.records, &r.final_states);
+    assert!(m.all_reached(), "not every robot arrived: {:?}", m.robots);
+    let v = m.violations(&s);
+    assert!(v.is_empty(), "violations: {v:?}");
+}
