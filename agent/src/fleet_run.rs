@@ -10,6 +10,14 @@
 //! [`RunOptions::foxglove`] it also serves the live view of [`crate::foxglove_live`] at
 //! each tick: true poses, the agents' newest Stage-2 plans and statuses. Every plan it
 //! receives goes to `run.mcap` ([`SimResult::plans`]).
+//!
+//! An omni robot's lateral velocity v_y is not in its agent's `status` (which carries
+//! v and ω), so for `model = "omni3"` the recorder also reads the agents' `cmd` payloads
+//! ([`proto::OmniCmd`]): a status takes the `vy` of its robot's newest command when that
+//! command's (v, ω) are bit for bit the status's, which they are when the command of the
+//! same tick arrived first (the agent publishes it just before the status, on the same
+//! session and link); otherwise its v_y is recorded as 0. A unicycle run subscribes to
+//! no commands.
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::{IsTerminal, Write};
@@ -98,9 +106,6 @@ pub enum RunError {
     /// Output folder.
     #[error("output folder {0}: {1}")]
     Out(PathBuf, std::io::Error),
-    /// The scenario's robot model cannot be driven over the network yet.
-    #[error("model = \"{0}\" runs in `fleet sim` only: the command to the gateway carries (v, omega), no lateral speed")]
-    ModelNotNetworked(&'static str),
 }
 
 #[derive(Default)]
@@ -114,6 +119,11 @@ struct Recorded {
     plans: HashMap<u32, PlanMsg>,
     /// Every plan, for `run.mcap`.
     plan_log: plans::PlanLog,
+    /// Each robot's newest command (omni3 runs only).
+    cmds: HashMap<u32, proto::OmniCmd>,
+    /// The lateral velocity v_y of each (robot, tick) status whose command was seen
+    /// (omni3 runs only; a tick without one recorded v_y = 0).
+    lateral: HashMap<(u32, u64), f64>,
 }
 
 struct Proc {
@@ -225,6 +235,13 @@ async fn subscribe(
             ) {
                 if st.robot == id && st.fleet == tag {
                     if let Ok(mut g) = r.lock() {
+                        let same = |c: &proto::OmniCmd| {
+                            c.cmd.v.to_bits() == st.v.to_bits()
+                                && c.cmd.omega.to_bits() == st.omega.to_bits()
+                        };
+                        if let Some(vy) = g.cmds.get(&id).filter(|c| same(c)).map(|c| c.vy) {
+                            g.lateral.insert((id, st.k), vy);
+                        }
                         g.status.insert((id, st.k), st);
                     }
                 }
@@ -272,7 +289,29 @@ async fn subscribe(
         .await
         .map_err(|e| RunError::Zenoh(e.to_string()))?;
 
-    Ok(vec![truth, status, plans, goals])
+    let mut subs = vec![truth, status, plans, goals];
+    if s.model != crate::scenario::ModelName::Unicycle {
+        let r = rec.clone();
+        let f = fleet.clone();
+        let cmds = session
+            .declare_subscriber(format!("{}/{}/*/cmd", keys::ROOT, fleet))
+            .callback(move |smp| {
+                if let (Some(id), Ok(c)) = (
+                    keys::robot_of(&f, smp.key_expr().as_str()),
+                    proto::decode::<proto::OmniCmd>(&smp.payload().to_bytes()),
+                ) {
+                    if c.cmd.robot == id {
+                        if let Ok(mut g) = r.lock() {
+                            g.cmds.insert(id, c);
+                        }
+                    }
+                }
+            })
+            .await
+            .map_err(|e| RunError::Zenoh(e.to_string()))?;
+        subs.push(cmds);
+    }
+    Ok(subs)
 }
 
 /// Runs the scenario as processes and returns what the recorder saw, in the same shape
@@ -281,9 +320,6 @@ async fn subscribe(
 /// # Errors
 /// [`RunError`] when a binary is missing, a child cannot start or Zenoh fails.
 pub async fn run(s: &Scenario, opts: &RunOptions) -> Result<(SimResult, NetworkFigures), RunError> {
-    if s.model != crate::scenario::ModelName::Unicycle {
-        return Err(RunError::ModelNotNetworked(s.robot_model().name()));
-    }
     let agent_bin = opts.bin_dir.join("agent");
     let gateway_bin = opts.bin_dir.join("gateway");
     let loopback_bin = opts.bin_dir.join("loopback");
@@ -402,14 +438,15 @@ pub async fn record(
 
 /// The record of robot `robot` at recorded tick `k` (of period `dt`): its true pose `p`,
 /// the inputs, solve times, outcome and neighbours of its agent's status `st` for that
-/// tick (none: zero input, NaN solve times).
-fn tick_record(k: u64, dt: f64, robot: u32, p: Pose2, st: Option<&Status>) -> TickRecord {
+/// tick (none: zero input, NaN solve times), with the lateral velocity `vy` of that
+/// tick's command.
+fn tick_record(k: u64, dt: f64, robot: u32, p: Pose2, st: Option<&Status>, vy: f64) -> TickRecord {
     TickRecord {
         k,
         t: k as f64 * dt,
         robot,
         x: [p.x, p.y, p.theta],
-        u: st.map_or([0.0; 3], |st| [st.v, st.omega, 0.0]),
+        u: st.map_or([0.0; 3], |st| [st.v, st.omega, vy]),
         stage1_ms: st.map_or(f64::NAN, |st| f64::from(st.stage1_ms)),
         stage2_ms: st.map_or(f64::NAN, |st| f64::from(st.stage2_ms)),
         status: match st {
@@ -423,7 +460,9 @@ fn tick_record(k: u64, dt: f64, robot: u32, p: Pose2, st: Option<&Status>) -> Ti
 }
 
 /// One tick of the live view: the scene (with the goals robots were sent), the true
-/// poses, each agent's newest status (ticks counted from `k0`) and Stage-2 plan.
+/// poses, each agent's newest status (ticks counted from `k0`, with the lateral velocity
+/// in `lateral` of an omni robot) and Stage-2 plan.
+#[allow(clippy::too_many_arguments)]
 fn live_frame(
     view: &mut LiveView,
     s: &Scenario,
@@ -431,6 +470,7 @@ fn live_frame(
     snap: &HashMap<u32, Pose2>,
     goals: &HashMap<u32, Pose2>,
     latest: &HashMap<u32, Status>,
+    lateral: &HashMap<u32, f64>,
     plans: &HashMap<u32, PlanMsg>,
 ) {
     let ns = foxglove_live::now_ns();
@@ -448,9 +488,10 @@ fn live_frame(
     for r in &s.robots {
         if let Some(st) = latest.get(&r.id) {
             let p = snap.get(&r.id).copied().unwrap_or(st.pose);
+            let vy = lateral.get(&r.id).copied().unwrap_or(0.0);
             view.tick(
                 ns,
-                &tick_record(st.k.saturating_sub(k0), s.dt, r.id, p, Some(st)),
+                &tick_record(st.k.saturating_sub(k0), s.dt, r.id, p, Some(st), vy),
             );
         }
         if let Some(plan) = plans.get(&r.id) {
@@ -460,11 +501,12 @@ fn live_frame(
 }
 
 /// What a tick of the recorder reads: true poses, goals sent, each robot's newest status
-/// and (for the live view) newest plan.
+/// and (for the live view) that status's lateral velocity and the newest plan.
 type Snapshot = (
     HashMap<u32, Pose2>,
     HashMap<u32, Pose2>,
     HashMap<u32, Status>,
+    HashMap<u32, f64>,
     HashMap<u32, PlanMsg>,
 );
 
@@ -495,7 +537,7 @@ async fn record_loop(
             _ = tokio::time::sleep(Duration::from_micros(wait)) => {}
             _ = &mut stop => { interrupted = true; break; }
         }
-        let (snap, goals, latest, plans): Snapshot = match rec.lock() {
+        let (snap, goals, latest, lateral, plans): Snapshot = match rec.lock() {
             Ok(g) => {
                 // Each robot's newest status (the map is ordered by (robot, tick)).
                 let latest = s
@@ -507,18 +549,22 @@ async fn record_loop(
                             .next_back()
                             .map(|(_, st)| (r.id, *st))
                     })
-                    .collect();
-                let plans = if view.is_some() {
-                    g.plans.clone()
+                    .collect::<HashMap<u32, Status>>();
+                let (lateral, plans) = if view.is_some() {
+                    let lateral = latest
+                        .iter()
+                        .filter_map(|(id, st)| g.lateral.get(&(*id, st.k)).map(|vy| (*id, *vy)))
+                        .collect();
+                    (lateral, g.plans.clone())
                 } else {
-                    HashMap::new()
+                    (HashMap::new(), HashMap::new())
                 };
-                (g.truth.clone(), g.goals.clone(), latest, plans)
+                (g.truth.clone(), g.goals.clone(), latest, lateral, plans)
             }
             Err(_) => break,
         };
         if let Some(v) = view.as_deref_mut() {
-            live_frame(v, s, k0, &snap, &goals, &latest, &plans);
+            live_frame(v, s, k0, &snap, &goals, &latest, &lateral, &plans);
         }
         for (robot, pid) in agent_pids {
             if let Some((t, rss)) = proc_usage(*pid) {
@@ -599,7 +645,12 @@ async fn record_loop(
         for r in &s.robots {
             let Some(p) = snap.get(&r.id) else { continue };
             let st = g.status.get(&(r.id, k0 + k as u64));
-            records.push(tick_record(k as u64, s.dt, r.id, *p, st));
+            let vy = g
+                .lateral
+                .get(&(r.id, k0 + k as u64))
+                .copied()
+                .unwrap_or(0.0);
+            records.push(tick_record(k as u64, s.dt, r.id, *p, st, vy));
         }
     }
     let final_states: Vec<(u32, State)> = truth_at
@@ -668,18 +719,43 @@ async fn record_loop(
 /// feasible inputs), the default 0.5 s command timeout, a serial transport on the
 /// pseudo-terminal the loopback simulator links at `pty`, wheels with a 10 ms time
 /// constant (a velocity-controlled motor), and the simulator's body at
-/// the scenario's start pose with the scenario's disturbance bound and seed.
+/// the scenario's start pose with the scenario's disturbance bound and seed. An omni3
+/// scenario's robot gets its own wheels (`wheel_radius`, `base_radius`, wheels at 0°,
+/// 120°, 240°, `wheel_speed_max` as the gateway's wheel limit) and `v_bounds` on v_y too.
 pub fn loopback_gateway_config(s: &Scenario, r: &crate::scenario::RobotSpec, pty: &Path) -> String {
+    let wheels = match s.robot_model() {
+        tubefleet_mpc::RobotModel::Unicycle => "[wheels]
+radius = 0.033
+separation = 0.16
+encoder_resolution = 4096
+"
+        .to_string(),
+        tubefleet_mpc::RobotModel::Omni3(o) => format!(
+            "[wheels]
+kind = \"omni3\"
+radius = {r:?}
+base_radius = {l:?}
+angles_deg = [0.0, 120.0, 240.0]
+encoder_resolution = 4096
+max_wheel_speed = {w:?}
+
+[limits.lateral]
+min_velocity = {vmin:?}
+max_velocity = {vmax:?}
+",
+            r = o.wheel_radius,
+            l = o.base_radius,
+            w = o.wheel_speed_max,
+            vmin = s.v_bounds[0],
+            vmax = s.v_bounds[1],
+        ),
+    };
     format!(
         r#"# Generated by `fleet run` for robot {id} of scenario {name}.
 robot = {id}
 fleet = "{name}"
 
-[wheels]
-radius = 0.033
-separation = 0.16
-encoder_resolution = 4096
-
+{wheels}
 [limits.linear]
 min_velocity = {vmin:?}
 max_velocity = {vmax:?}

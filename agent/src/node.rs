@@ -6,15 +6,21 @@
 //! 2. state estimate: the latest pose from the chosen source — the gateway's odometry
 //!    (composed with the scenario start pose when the gateway reports in its own start
 //!    frame) or an external pose source on `truth` (motion capture; the loopback
-//!    simulator) — carried forward with the command being applied to when this tick's
-//!    command will land (tick + lateness + recent solve time + hop, at most dt/2), or,
-//!    if none arrived within two periods, the previous plan's prediction x*[k|k−1]
-//!    (counted as `missing_odom`);
+//!    simulator) — carried forward (by the scenario's robot model) with the command
+//!    being applied to when this tick's command will land (tick + lateness + recent
+//!    solve time + hop, at most dt/2), or, if none arrived within two periods, the
+//!    previous plan's prediction x*[k|k−1] (counted as `missing_odom`);
 //! 3. Stage 1, Stage 2 (neighbours per the table's rules), control law — except at the
 //!    agent's first tick with a pose, which announces a stationary plan and commands
 //!    zero, so that every pair holds a pair of plans before anyone moves (also after a
 //!    restart); before its first pose the agent publishes no plan and commands zero;
 //! 4. publish `cmd` to the gateway, the quantised plan, and the status.
+//!
+//! The command is a [`proto::OmniCmd`]: (v, ω) and, for `model = "omni3"`, the lateral
+//! velocity v_y of u = [v_x, ω, v_y]. A unicycle's v_y is 0, and a command with v_y = 0
+//! is exactly the bytes of the plain [`Cmd`] inside it, so a unicycle fleet's wire is
+//! unchanged and a differential-drive gateway reads it as before. The status carries
+//! v and ω only (v is v_x for an omni robot).
 //!
 //! Fleet e-stop (`tubefleet/<fleet>/estop`): the agent latches it by the gateways' rules
 //! ([`proto::EstopLatch`]), logs each change, and while it holds publishes the e-stop
@@ -106,9 +112,6 @@ pub enum NodeError {
     /// Zenoh failed.
     #[error("zenoh: {0}")]
     Zenoh(String),
-    /// The scenario's robot model cannot be driven over the network yet.
-    #[error("model = \"{0}\" runs in `fleet sim` only: the command to the gateway carries (v, omega), no lateral speed")]
-    ModelNotNetworked(&'static str),
 }
 
 fn zerr(e: zenoh::Error) -> NodeError {
@@ -187,9 +190,6 @@ pub async fn run(
     let spec = *scenario
         .robot(opts.id)
         .ok_or(NodeError::UnknownRobot(opts.id))?;
-    if scenario.model != crate::scenario::ModelName::Unicycle {
-        return Err(NodeError::ModelNotNetworked(scenario.robot_model().name()));
-    }
     let fleet = scenario.name.clone();
     let tag = proto::fleet_tag(&fleet);
     let cfg = agent_config(&scenario, opts.realtime_margin)?;
@@ -317,6 +317,7 @@ pub async fn run(
     let mut counters = proto::Counters::default();
     let mut last_goal_seq: Option<u32> = None;
     let mut x_est: State = spec.start;
+    let plant = scenario.robot_model();
     let mut last_u = [0.0; 3];
     let mut recent_solve_us: Vec<u64> = Vec::with_capacity(RECENT_SOLVES);
     let mut estop = proto::EstopLatch::new(tag);
@@ -459,7 +460,7 @@ pub async fn run(
                     .min(2 * dt_us + lead) as f64
                     / 1e6;
                 if age > 0.0 {
-                    tubefleet_mpc::model::step(&x, &last_u, age, scenario.integrator)
+                    plant.step(&x, &last_u, age, scenario.integrator)
                 } else {
                     x
                 }
@@ -547,6 +548,11 @@ pub async fn run(
         let goal = ctl.goal();
         let dist = (x_est[0] - goal[0]).hypot(x_est[1] - goal[1]);
         let flags = u8::from(fallback) | (u8::from(dist <= scenario.goal_tolerance) << 1);
+        // The lateral velocity of an omni robot rides as the optional tail; a unicycle
+        // has none (its v_y is 0 by the input set; a plain `Cmd` on the wire, whatever
+        // the controller's third component).
+        let vy = if plant.nu() == 3 { out.u[2] } else { 0.0 };
+        let cmd = proto::OmniCmd { cmd, vy };
         if let Err(e) = cmd_pub.put(proto::encode(&cmd)).await {
             tracing::warn!("cmd publish failed: {e}");
         }

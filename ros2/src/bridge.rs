@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicI64, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 
 use tubefleet_agent::scenario::Scenario;
-use tubefleet_proto::{self as proto, keys, Cmd, Odom, PlanMsg};
+use tubefleet_proto::{self as proto, keys, Odom, OmniCmd, PlanMsg};
 use zenoh::Wait;
 
 use crate::cdr::{self, PoseStamped};
@@ -298,15 +298,17 @@ impl RobotLink {
         ok
     }
 
-    /// A tubefleet `cmd` payload as a `cmd_vel` sample; `None` when dropped.
+    /// A tubefleet `cmd` payload as a `cmd_vel` sample; `None` when dropped. The payload
+    /// is read as [`OmniCmd`]: a unicycle command (no lateral tail) has `linear.y = 0`,
+    /// an omni robot's has its `vy`.
     pub fn on_cmd(&self, bytes: &[u8], now_ns: i64) -> Option<Outgoing> {
-        let c: Cmd = self.decoded(bytes)?;
-        if !self.own(c.robot) {
+        let c: OmniCmd = self.decoded(bytes)?;
+        if !self.own(c.cmd.robot) {
             return None;
         }
         bump(&self.counters.cmd_vel);
         Some(Outgoing {
-            payload: cdr::encode(&convert::twist_from_cmd(&c)),
+            payload: cdr::encode(&convert::twist_from_omni_cmd(&c)),
             attachment: self.cmd_vel.attachment(now_ns),
         })
     }

@@ -6,6 +6,9 @@
 //!   default) or the scenario's world frame (a gateway started with `--scenario`);
 //!   the twist is in the body frame (v along x, ω about z); covariances are zero
 //!   (unknown: wheel odometry reports none).
+//! - `cmd_vel` is the agent's command in the body frame: v along x, ω about z and, for a
+//!   robot that moves sideways (a [`OmniCmd`] with its lateral velocity), v_y along y;
+//!   a unicycle's command has `linear.y = 0`.
 //! - `plan` is in the world frame (default `map`): the scenario's frame, the one plans
 //!   are made in. Pose i is stamped at the plan's stamp + i·dt, when the robot is meant
 //!   to be there.
@@ -17,7 +20,7 @@
 //! another one, or the position lies outside the scenario's workspace. The agent takes a
 //! goal as given, so these checks are the only ones between RViz and the controller.
 
-use tubefleet_proto::{Cmd, Goal, Odom, PlanMsg, Pose2};
+use tubefleet_proto::{Cmd, Goal, Odom, OmniCmd, PlanMsg, Pose2};
 
 use crate::cdr::{
     Header, Odometry, Path, Point, Pose, PoseStamped, PoseWithCovariance, Quaternion, Time, Twist,
@@ -57,18 +60,23 @@ pub fn quaternion_from_yaw(theta: f64) -> Quaternion {
     }
 }
 
-/// The agent's command as a twist: v along x, ω about z.
+/// A unicycle command as a twist: v along x, ω about z.
 pub fn twist_from_cmd(c: &Cmd) -> Twist {
+    twist_from_omni_cmd(&OmniCmd::from(*c))
+}
+
+/// The agent's command as a twist: v along x, v_y along y (0 for a unicycle), ω about z.
+pub fn twist_from_omni_cmd(c: &OmniCmd) -> Twist {
     Twist {
         linear: Vector3 {
-            x: c.v,
-            y: 0.0,
+            x: c.cmd.v,
+            y: c.vy,
             z: 0.0,
         },
         angular: Vector3 {
             x: 0.0,
             y: 0.0,
-            z: c.omega,
+            z: c.cmd.omega,
         },
     }
 }
