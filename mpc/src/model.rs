@@ -90,7 +90,7 @@ pub struct Omni3 {
     pub wheel_speed_max: f64,
 }
 
-/// Wheel angles α_i of [`Omni3`] [rad]: 0°, 120°, 240°.
+/// Wheel angles α_i of [`Omni3`] \[rad\]: 0°, 120°, 240°.
 pub const OMNI3_WHEEL_ANGLES: [f64; 3] = [
     0.0,
     2.0 * std::f64::consts::FRAC_PI_3,

@@ -138,9 +138,9 @@ pub struct OcpSpec {
 /// One connectivity row at one step: ‖p − centre‖ ≤ radius (a second-order cone).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ConnRow {
-    /// Centre [m].
+    /// Centre \[m\].
     pub centre: [f64; 2],
-    /// Radius [m].
+    /// Radius \[m\].
     pub radius: f64,
 }
 

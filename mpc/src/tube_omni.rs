@@ -67,15 +67,15 @@ pub const OMNI_GAIN_DT: f64 = 0.5;
 /// The omnidirectional robot's ancillary law (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OmniLaw {
-    /// Position gain k_p [1/s].
+    /// Position gain k_p \[1/s\].
     pub k_p: f64,
-    /// Heading gain k_θ [1/s].
+    /// Heading gain k_θ \[1/s\].
     pub k_theta: f64,
-    /// Sampling period h [s].
+    /// Sampling period h \[s\].
     pub dt: f64,
     /// The discretisation the plant and the prediction share.
     pub integrator: Integrator,
-    /// How far the wheel rows are tightened: Δv + L Δω [m/s].
+    /// How far the wheel rows are tightened: Δv + L Δω \[m/s\].
     pub wheel_margin: f64,
 }
 
