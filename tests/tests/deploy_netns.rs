@@ -197,9 +197,10 @@ fn run_fleet(o: &Opts) -> Outcome {
         }
     };
 
-    // Hosts: the robots, the recorder, then (mTLS) three intruders and an operator.
+    // Hosts: the robots, the recorder, then (mTLS) three intruders, an operator and an
+    // impostor.
     let extra = if o.security == Security::MtlsWithIntruders {
-        5
+        6
     } else {
         1
     };
@@ -413,6 +414,44 @@ fn run_fleet(o: &Opts) -> Outcome {
             ],
         );
         intruders.push(("operator".into(), out, p));
+        // An impostor: robot 2's valid certificate on another host, speaking for robot 3
+        // (plans and truth standing on robot 1's goal, spin commands, a goal in a far
+        // corner) and, under its own key, plans that claim to be robot 3's.
+        let imp_cfg = tls_config_for(
+            &zsrc,
+            &tls.join("ca.pem"),
+            &tls,
+            &format!("robot-{}", s.robots[1].id),
+            &dir.join("zenoh-impostor.json5"),
+        );
+        let out = dir.join("impostor.json");
+        let p = probe(
+            "impostor",
+            &lan.hosts[n + 5].ns,
+            &dir,
+            vec![
+                "inject".into(),
+                "--scenario".into(),
+                scen.clone(),
+                "--duration-s".into(),
+                (wait_s + 12.0).to_string(),
+                "--out".into(),
+                out.display().to_string(),
+                "--goal".into(),
+                "2.3,-0.3".into(),
+                "--goal-robot".into(),
+                s.robots[2].id.to_string(),
+                "--impersonate".into(),
+                s.robots[2].id.to_string(),
+                "--own-id".into(),
+                s.robots[1].id.to_string(),
+                "--at".into(),
+                format!("{},{}", g1[0], g1[1]),
+                "--zenoh-config".into(),
+                imp_cfg.display().to_string(),
+            ],
+        );
+        intruders.push(("impostor".into(), out, p));
     }
 
     // Crash an agent.
@@ -725,8 +764,46 @@ fn netns_mtls_keeps_out_hosts_without_a_fleet_certificate() {
                 v["max_peers"].as_u64().unwrap_or(0) > 0,
                 "the operator had no link: {v}"
             ),
+            // A valid certificate: it has links and hears the fleet, and it sent every
+            // kind of forgery. What became of them is asserted below.
+            "impostor" => {
+                assert!(
+                    v["max_peers"].as_u64().unwrap_or(0) > 0
+                        && v["received_fleet_samples"].as_u64().unwrap_or(0) > 0,
+                    "the impostor had no link: {v}"
+                );
+                for kind in [
+                    "victim_plan",
+                    "victim_cmd",
+                    "victim_truth",
+                    "own_key_claims_victim",
+                ] {
+                    assert!(
+                        v["forged"][kind].as_u64().unwrap_or(0) > 0,
+                        "the impostor sent no {kind}: {v}"
+                    );
+                }
+            }
             _ => {}
         }
+    }
+    // The impostor's plans under its own key reached every other agent (access control
+    // lets robot 2 publish there) and each refused and counted them as spoofed (robot
+    // 2's own agent skips its own key). Those under robot 3's keys never arrived: robot 3
+    // took no goal (above), and it and robot 1 arrived (below) although the forged
+    // robot 3 stood on robot 1's goal and was told to spin.
+    let own = out
+        .intruders
+        .iter()
+        .find(|(n, _)| n == "impostor")
+        .and_then(|(_, v)| v["own_id"].as_u64())
+        .expect("impostor report with its own id");
+    for (id, r) in robots.iter().filter(|(id, _)| **id != own.to_string()) {
+        let spoofed = r["counters"]["spoofed"].as_u64().unwrap_or(0);
+        assert!(
+            spoofed > 0,
+            "robot {id} counted none of the impostor's plans as spoofed: {r}"
+        );
     }
     // Fleet members still work, and no intruder's goal or plan was acted on: every
     // robot reached its scenario goal (the intruders' goal is elsewhere, and their fake
@@ -784,4 +861,89 @@ fn netns_restarted_agent_rejoins_and_arrives() {
         arrivals(&out),
         t.elapsed().as_secs_f64()
     ));
+}
+
+/// Whether every robot of `out` had joined the mesh by tick 0: the recorder (an observer
+/// on its own host) hears its gateway's truth from the first 0.5 s after tick 0 on and its
+/// agent's status, and its agent heard every other robot. Empty when all joined, else
+/// what was missing, per robot.
+fn not_joined(out: &Outcome) -> Vec<String> {
+    let Some(robots) = out.report["robots"].as_object() else {
+        return vec!["no report".into()];
+    };
+    let others = robots.len().saturating_sub(1) as u64;
+    let mut missing = Vec::new();
+    for (id, r) in robots {
+        let first = r["first_sample_s"].as_f64();
+        if !first.is_some_and(|t| t <= 0.5) {
+            missing.push(format!("robot {id}: gateway first heard at {first:?} s"));
+        }
+        if r["counters"].is_null() {
+            missing.push(format!("robot {id}: no agent status"));
+        }
+        let nb = r["max_neighbours"].as_u64().unwrap_or(0);
+        if nb < others {
+            missing.push(format!(
+                "robot {id}: its agent heard {nb} of {others} robots"
+            ));
+        }
+    }
+    missing
+}
+
+/// Fleet starts in a row over mTLS, intruders included (`TF_MTLS_STARTS`, default 50):
+/// every robot must have joined by tick 0 each time. Prints a line per start. About 25 s a
+/// start; run by `deploy/zenoh/mtls-joins.sh`.
+#[test]
+#[ignore = "50 fleet starts, about 20 minutes; deploy/zenoh/mtls-joins.sh runs it"]
+fn netns_mtls_fleet_starts_join_every_robot() {
+    let _one = tubefleet_tests::one_fleet_at_a_time();
+    if !requirements() {
+        return;
+    }
+    let starts: u32 = std::env::var("TF_MTLS_STARTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(50);
+    let opts = Opts {
+        name: "netns-mtls-joins",
+        loss_percent: None,
+        security: Security::MtlsWithIntruders,
+        crash: None,
+        max_s: 2.0,
+    };
+    let mut failed = Vec::new();
+    for i in 1..=starts {
+        let out = run_fleet(&opts);
+        let missing = not_joined(&out);
+        eprintln!(
+            "mtls-joins: start {i}/{starts}: {}",
+            if missing.is_empty() {
+                "every robot joined".to_string()
+            } else {
+                format!(
+                    "NOT JOINED: {} (logs {})",
+                    missing.join("; "),
+                    out.dir.display()
+                )
+            }
+        );
+        if !missing.is_empty() {
+            // Keep this start's logs: the next start reuses the folder.
+            let keep = out
+                .dir
+                .with_file_name(format!("netns-mtls-joins-failed-{i}"));
+            let _ = std::fs::remove_dir_all(&keep);
+            let _ = std::fs::rename(&out.dir, &keep);
+            failed.push((i, missing));
+        }
+    }
+    eprintln!(
+        "mtls-joins: {} of {starts} starts with every robot joined",
+        starts - failed.len() as u32
+    );
+    assert!(
+        failed.is_empty(),
+        "starts where a robot did not join: {failed:?}"
+    );
 }

@@ -4,7 +4,8 @@
 //! ```text
 //! tf-probe record --scenario F --epoch-unix-ms MS --max-s S --out FILE [zenoh options]
 //! tf-probe inject --scenario F --duration-s S --out FILE [--goal X,Y] [--goal-robot N]...
-//!                 [--fake-plan X,Y] [zenoh options]
+//!                 [--fake-plan X,Y] [--impersonate VICTIM --own-id OWN --at X,Y]
+//!                 [zenoh options]
 //! ```
 //! `record` samples every robot's ground truth (`truth`) and status, and writes a JSON
 //! report: per robot the arrival time (first time after tick 0 from which it stays
@@ -17,6 +18,13 @@
 //! robots, default every robot) and plans of a fake robot (id 99, standing at
 //! `--fake-plan`) and of a spoofed robot 1, ten times a second, and reports how many
 //! fleet samples it could see and how many Zenoh peers it had.
+//!
+//! With `--impersonate VICTIM --own-id OWN` it plays a host holding robot OWN's valid
+//! certificate that speaks for robot VICTIM: ten times a second it publishes, under
+//! VICTIM's keys, a plan and a ground truth standing at `--at`, and a command to spin on
+//! the spot; and under its own key OWN a plan whose payload claims to be VICTIM's. Access
+//! control must drop the first kind on arrival; the agents must count the second as
+//! spoofed. Its report says how many of each it sent.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -70,9 +78,27 @@ enum Cmd {
         /// Also publish plans of a fake robot 99 and a spoofed robot 1 standing here.
         #[arg(long, value_parser = parse_xy)]
         fake_plan: Option<[f64; 2]>,
+        /// Speak for this robot: plans, truth and commands under its keys.
+        #[arg(long, requires_all = ["own_id", "at"])]
+        impersonate: Option<u32>,
+        /// The robot whose certificate this host holds (plans under its key claim
+        /// to be the impersonated robot's).
+        #[arg(long)]
+        own_id: Option<u32>,
+        /// Where the impersonated robot's forged plan and truth stand.
+        #[arg(long, value_parser = parse_xy)]
+        at: Option<[f64; 2]>,
         #[command(flatten)]
         zenoh: ZenohArgs,
     },
+}
+
+/// `inject --impersonate`: who is forged, under which certificate, and where.
+#[derive(Debug, Clone, Copy)]
+struct Impostor {
+    victim: u32,
+    own: u32,
+    at: [f64; 2],
 }
 
 fn parse_xy(s: &str) -> Result<[f64; 2], String> {
@@ -121,8 +147,15 @@ fn main() -> std::process::ExitCode {
                 goal,
                 goal_robot,
                 fake_plan,
+                impersonate,
+                own_id,
+                at,
                 zenoh,
             } => {
+                let impostor = match (impersonate, own_id, at) {
+                    (Some(victim), Some(own), Some(at)) => Some(Impostor { victim, own, at }),
+                    _ => None,
+                };
                 inject(
                     &scenario,
                     duration_s,
@@ -130,6 +163,7 @@ fn main() -> std::process::ExitCode {
                     goal,
                     &goal_robot,
                     fake_plan,
+                    impostor,
                     &zenoh,
                 )
                 .await
@@ -415,6 +449,7 @@ async fn inject(
     goal: Option<[f64; 2]>,
     goal_robots: &[u32],
     fake_plan: Option<[f64; 2]>,
+    impostor: Option<Impostor>,
     z: &ZenohArgs,
 ) -> Result<(), BoxError> {
     let s = Scenario::from_file(path)?;
@@ -451,7 +486,62 @@ async fn inject(
     let mut sent = 0u64;
     let mut max_peers = 0usize;
     let mut put_errors = 0u64;
+    let mut forged = BTreeMap::<&str, u64>::new();
+    let mut seq = 0u32;
     while now_unix_us() < end {
+        if let Some(imp) = impostor {
+            seq += 1;
+            let now = now_unix_us();
+            let k = now / dt_us;
+            let pose = Pose2 {
+                x: imp.at[0],
+                y: imp.at[1],
+                theta: 0.0,
+            };
+            let states = vec![[pose.x, pose.y, 0.0]; s.horizon + 1];
+            let plan = PlanMsg::new(tag, imp.victim, k, now, 0, &states)?;
+            let cmd = proto::Cmd {
+                robot: imp.victim,
+                seq,
+                stamp_us: now,
+                v: 0.0,
+                omega: 3.0,
+            };
+            let truth = Truth {
+                robot: imp.victim,
+                stamp_us: now,
+                pose,
+            };
+            let puts = [
+                (
+                    "victim_plan",
+                    keys::plan(&fleet, imp.victim),
+                    proto::encode(&plan),
+                ),
+                (
+                    "victim_cmd",
+                    keys::cmd(&fleet, imp.victim),
+                    proto::encode(&cmd),
+                ),
+                (
+                    "victim_truth",
+                    keys::truth(&fleet, imp.victim),
+                    proto::encode(&truth),
+                ),
+                // Allowed by access control (our own key), refused by every agent.
+                (
+                    "own_key_claims_victim",
+                    keys::plan(&fleet, imp.own),
+                    proto::encode(&plan),
+                ),
+            ];
+            for (what, key, bytes) in puts {
+                match session.put(key, bytes).await {
+                    Ok(()) => *forged.entry(what).or_default() += 1,
+                    Err(_) => put_errors += 1,
+                }
+            }
+        }
         if let Some(gxy) = goal {
             for &r in &targets {
                 let g = Goal {
@@ -491,6 +581,9 @@ async fn inject(
         "put_errors": put_errors,
         "received_fleet_samples": *received.lock().map_err(|_| "poisoned")?,
         "max_peers": max_peers,
+        "forged": forged,
+        "impersonated": impostor.map(|i| i.victim),
+        "own_id": impostor.map(|i| i.own),
     });
     std::fs::write(out, serde_json::to_string_pretty(&report)?)?;
     let _ = session.close().await;
