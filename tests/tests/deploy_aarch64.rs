@@ -177,7 +177,7 @@ fn aarch64_agent_drives_a_loopback_gateway_under_qemu() {
         "--epoch-unix-ms".into(),
         epoch.clone(),
         "--max-s".into(),
-        "5".into(),
+        "8".into(),
         "--out".into(),
         report.display().to_string(),
     ];
@@ -242,7 +242,39 @@ fn aarch64_agent_drives_a_loopback_gateway_under_qemu() {
         missing <= 5,
         "the agent lacked odometry on {missing} ticks: {r1}"
     );
+    // What the agent sent, and that the gateway drove it, rather than how far the robot
+    // got: under qemu a solve takes several times what it takes natively, so on a slow or
+    // busy machine many ticks run late (a loaded run here: 7 of 20 fell back and the robot
+    // moved 4.9 cm), and the distance depends on the machine. Whatever was commanded must
+    // have been driven: a command holds until the next one or the gateway's timeout, and
+    // the gateway's acceleration limit (2 m/s²) costs part of every start from rest,
+    // hence 30 %.
+    let cmds = r1["cmds"].as_u64().unwrap_or(0);
+    assert!(
+        cmds >= 5,
+        "the agent sent {cmds} commands in 20 ticks: {r1}"
+    );
+    let commanded = r1["commanded_distance"].as_f64().unwrap_or(0.0);
+    assert!(
+        commanded > 0.01,
+        "the agent's commands ask for {commanded} m: {r1}"
+    );
     let fin = r1["final"].as_array().expect("truth from the gateway");
-    let moved = (fin[0].as_f64().unwrap_or(0.2) - 0.2).hypot(fin[1].as_f64().unwrap_or(0.2) - 0.2);
-    assert!(moved > 0.05, "the robot did not move ({moved} m): {r1}");
+    let (x, y) = (
+        fin[0].as_f64().unwrap_or(0.2),
+        fin[1].as_f64().unwrap_or(0.2),
+    );
+    let moved = (x - 0.2).hypot(y - 0.2);
+    eprintln!(
+        "aarch64 agent: {cmds} commands asking for {commanded:.3} m; the robot moved {moved:.3} m"
+    );
+    assert!(
+        moved >= 0.3 * commanded && moved > 0.01,
+        "the robot moved {moved} m of the {commanded} m commanded: {r1}"
+    );
+    // Towards its goal (1.8, 1.8).
+    assert!(
+        (x - 1.8).hypot(y - 1.8) < (0.2f64 - 1.8).hypot(0.2 - 1.8),
+        "the robot did not move towards its goal: {r1}"
+    );
 }

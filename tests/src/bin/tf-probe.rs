@@ -190,6 +190,23 @@ struct Seen {
     /// Per robot: number of times its status tick went backwards or its counters reset
     /// (a restarted agent).
     restarts: BTreeMap<u32, u32>,
+    /// Per robot: (arrival µs, commanded forward speed) of every `cmd`, in arrival order.
+    cmds: BTreeMap<u32, Vec<(u64, f64)>>,
+}
+
+/// How far the commands in `cmds` (arrival µs, forward speed) ask a robot to drive: each
+/// holds until the next or until the gateway's command timeout `timeout_us`, whichever
+/// comes first [m].
+fn commanded_distance(cmds: &[(u64, f64)], timeout_us: u64) -> f64 {
+    cmds.iter()
+        .enumerate()
+        .map(|(i, (t, v))| {
+            let held = cmds.get(i + 1).map_or(timeout_us, |(next, _)| {
+                next.saturating_sub(*t).min(timeout_us)
+            });
+            v.abs() * held as f64 / 1e6
+        })
+        .sum()
 }
 
 async fn record(
@@ -216,6 +233,23 @@ async fn record(
                 if t.robot == id {
                     if let Ok(mut g) = sn.lock() {
                         g.truth.entry(id).or_default().push((t.stamp_us, t.pose));
+                    }
+                }
+            }
+        })
+        .await?;
+    let sn = seen.clone();
+    let f = fleet.clone();
+    let _cmds = session
+        .declare_subscriber(format!("{}/{fleet}/*/cmd", keys::ROOT))
+        .callback(move |smp| {
+            if let (Some(id), Ok(c)) = (
+                keys::robot_of(&f, smp.key_expr().as_str()),
+                proto::decode::<proto::OmniCmd>(&smp.payload().to_bytes()),
+            ) {
+                if c.cmd.robot == id {
+                    if let Ok(mut g) = sn.lock() {
+                        g.cmds.entry(id).or_default().push((now_unix_us(), c.cmd.v));
                     }
                 }
             }
@@ -290,6 +324,14 @@ async fn record(
     Ok(())
 }
 
+/// Robot `id`'s commands that arrived from tick 0 on.
+fn cmds_after_epoch(g: &Seen, id: u32, epoch_us: u64) -> Vec<(u64, f64)> {
+    g.cmds
+        .get(&id)
+        .map(|v| v.iter().copied().filter(|(t, _)| *t >= epoch_us).collect())
+        .unwrap_or_default()
+}
+
 fn evaluate(s: &Scenario, epoch_us: u64, g: &Seen) -> serde_json::Value {
     use serde_json::json;
     // Per robot, samples sorted by stamp, from tick 0 on.
@@ -358,6 +400,10 @@ fn evaluate(s: &Scenario, epoch_us: u64, g: &Seen) -> serde_json::Value {
                 "last_k": st.map(|s| s.k),
                 "max_neighbours": g.max_neighbours.get(&r.id),
                 "restarts_seen": g.restarts.get(&r.id).copied().unwrap_or(0),
+                // What the agent asked for, from tick 0 on (commands held at most the
+                // gateway's default command timeout, 0.5 s).
+                "cmds": cmds_after_epoch(g, r.id, epoch_us).len(),
+                "commanded_distance": commanded_distance(&cmds_after_epoch(g, r.id, epoch_us), 500_000),
             }),
         );
     }
