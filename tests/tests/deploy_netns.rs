@@ -693,26 +693,21 @@ fn netns_mtls_keeps_out_hosts_without_a_fleet_certificate() {
         crash: None,
         max_s: 30.0,
     };
-    let mut out = run_fleet(&opts);
-    // Known flake (about 1 run in 6 here, issue 5 note): a robot's gateway sometimes
-    // never joins the TLS mesh, so neither its agent nor the recorder hears from it
-    // (zero samples). That is zenoh session set-up, not what this test checks; run
-    // once more then, and say so. A second isolated robot fails the test.
-    let isolated = |o: &Outcome| {
-        o.report["robots"]
-            .as_object()
-            .is_some_and(|r| r.values().any(|v| v["samples"].as_u64() == Some(0)))
-    };
-    // The same flake's other faces (a clean-clone run here): the recorder stops
-    // hearing a robot's gateway mid-run (zenoh "Received Data for unknown key_expr":
-    // the sender's key mapping is lost), and a probe's session does not close.
-    if isolated(&out) || !watched(&out.report) || !out.hung.is_empty() {
-        eprintln!(
-            "netns-mtls: a robot never joined the TLS mesh, went out of the recorder's sight, or a probe hung ({:?}); running once more",
-            out.hung
-        );
-        out = run_fleet(&opts);
-    }
+    let out = run_fleet(&opts);
+    // Every robot joined the TLS mesh by tick 0, the recorder heard it throughout, and no
+    // probe's session hung; once, never a second try (deploy/zenoh/mtls-joins.sh starts
+    // the same fleet many times; docs/measurements.md has its figures).
+    let missing = not_joined(&out);
+    assert!(
+        missing.is_empty(),
+        "not every robot joined the TLS mesh by tick 0: {missing:?} (logs in {})",
+        out.dir.display()
+    );
+    assert!(
+        watched(&out.report),
+        "the recorder lost sight of a robot: {}",
+        coverage(&out)
+    );
     assert!(
         out.hung.is_empty(),
         "{:?} did not finish (logs in {})",
