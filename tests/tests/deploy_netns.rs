@@ -353,34 +353,43 @@ fn run_fleet(o: &Opts) -> Outcome {
         );
         let g1 = s.robots[0].goal;
         let wait_s = (epoch_ms.saturating_sub(now_ms())) as f64 / 1e3;
+        // `tf-probe inject` as `name` on host `host` with Zenoh configuration `cfg`, for
+        // `duration_s`, with `extra` arguments; its report goes to `<name>.json`.
+        let inject = |name: &str, host: usize, cfg: &Path, duration_s: f64, extra: Vec<String>| {
+            let out = dir.join(format!("{name}.json"));
+            let mut args: Vec<String> = vec![
+                "inject".into(),
+                "--scenario".into(),
+                scen.clone(),
+                "--duration-s".into(),
+                duration_s.to_string(),
+                "--out".into(),
+                out.display().to_string(),
+                "--zenoh-config".into(),
+                cfg.display().to_string(),
+            ];
+            args.extend(extra);
+            let p = probe(name, &lan.hosts[host].ns, &dir, args);
+            (name.to_string(), out, p)
+        };
         let attacks = [
             ("rogue-ca", rogue_cfg),
             ("fleet-ca-observer", snoop_cfg),
             ("plain-tcp", plain_cfg),
         ];
         for (k, (name, cfg)) in attacks.into_iter().enumerate() {
-            let out = dir.join(format!("intruder-{name}.json"));
-            let p = probe(
-                &format!("intruder-{name}"),
-                &lan.hosts[n + 1 + k].ns,
-                &dir,
+            intruders.push(inject(
+                name,
+                n + 1 + k,
+                &cfg,
+                wait_s + 12.0,
                 vec![
-                    "inject".into(),
-                    "--scenario".into(),
-                    scen.clone(),
-                    "--duration-s".into(),
-                    (wait_s + 12.0).to_string(),
-                    "--out".into(),
-                    out.display().to_string(),
                     "--goal".into(),
                     "2.3,-0.3".into(),
                     "--fake-plan".into(),
                     format!("{},{}", g1[0], g1[1]),
-                    "--zenoh-config".into(),
-                    cfg.display().to_string(),
                 ],
-            );
-            intruders.push((name.to_string(), out, p));
+            ));
         }
         // An operator (fleet certificate, operator name) sends the last robot a goal,
         // its own scenario goal (the run is unchanged), which its agent must take.
@@ -392,28 +401,18 @@ fn run_fleet(o: &Opts) -> Outcome {
             &dir.join("zenoh-operator.json5"),
         );
         let last = s.robots[n - 1];
-        let out = dir.join("operator.json");
-        let p = probe(
+        intruders.push(inject(
             "operator",
-            &lan.hosts[n + 4].ns,
-            &dir,
+            n + 4,
+            &op_cfg,
+            wait_s + 4.0,
             vec![
-                "inject".into(),
-                "--scenario".into(),
-                scen.clone(),
-                "--duration-s".into(),
-                (wait_s + 4.0).to_string(),
-                "--out".into(),
-                out.display().to_string(),
                 "--goal".into(),
                 format!("{},{}", last.goal[0], last.goal[1]),
                 "--goal-robot".into(),
                 last.id.to_string(),
-                "--zenoh-config".into(),
-                op_cfg.display().to_string(),
             ],
-        );
-        intruders.push(("operator".into(), out, p));
+        ));
         // An impostor: robot 2's valid certificate on another host, speaking for robot 3
         // (plans and truth standing on robot 1's goal, spin commands, a goal in a far
         // corner) and, under its own key, plans that claim to be robot 3's.
@@ -424,19 +423,12 @@ fn run_fleet(o: &Opts) -> Outcome {
             &format!("robot-{}", s.robots[1].id),
             &dir.join("zenoh-impostor.json5"),
         );
-        let out = dir.join("impostor.json");
-        let p = probe(
+        intruders.push(inject(
             "impostor",
-            &lan.hosts[n + 5].ns,
-            &dir,
+            n + 5,
+            &imp_cfg,
+            wait_s + 12.0,
             vec![
-                "inject".into(),
-                "--scenario".into(),
-                scen.clone(),
-                "--duration-s".into(),
-                (wait_s + 12.0).to_string(),
-                "--out".into(),
-                out.display().to_string(),
                 "--goal".into(),
                 "2.3,-0.3".into(),
                 "--goal-robot".into(),
@@ -447,11 +439,8 @@ fn run_fleet(o: &Opts) -> Outcome {
                 s.robots[1].id.to_string(),
                 "--at".into(),
                 format!("{},{}", g1[0], g1[1]),
-                "--zenoh-config".into(),
-                imp_cfg.display().to_string(),
             ],
-        );
-        intruders.push(("impostor".into(), out, p));
+        ));
     }
 
     // Crash an agent.
