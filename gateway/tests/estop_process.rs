@@ -4,7 +4,9 @@
 //! motor controller's setpoint and the true wheel speeds directly.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic on their own data
 
-use std::process::{Child, Command, Stdio};
+mod common;
+use common::{free_port, Proc};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use tokio::time::Instant;
@@ -30,21 +32,6 @@ control_period = 0.02
 kind = "serial"
 path = "/nonexistent"
 "#;
-
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("port")
-}
 
 async fn session(port: u16) -> zenoh::Session {
     let mut c = zenoh::Config::default();

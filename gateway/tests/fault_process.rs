@@ -4,7 +4,9 @@
 //! stopped in its odometry while it keeps commanding.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic on their own data
 
-use std::process::{Child, Command, Stdio};
+mod common;
+use common::{free_port, Proc};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use tubefleet_proto as proto;
@@ -32,21 +34,6 @@ right_node = 1
 firmware_timeout = 0.25
 odrive_fault = { axis = 1, code = 0x20, after = 2.0 }
 "#;
-
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("port")
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_latched_odrive_fault_is_published_and_the_robot_stays_stopped() {

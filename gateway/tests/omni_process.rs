@@ -3,7 +3,9 @@
 //! truth agree; a differential-drive gateway refuses the same payloads and stands still.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic on their own data
 
-use std::process::{Child, Command, Stdio};
+mod common;
+use common::{free_port, Proc};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use tubefleet_proto as proto;
@@ -38,21 +40,6 @@ encoder_resolution = 4096
 kind = "serial"
 path = "/nonexistent"
 "#;
-
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("port")
-}
 
 /// Starts `gateway --loopback` on `config`; the process, its port and its log file.
 fn gateway(name: &str, config: &str) -> (Proc, u16, std::path::PathBuf) {

@@ -3,8 +3,10 @@
 //! the agent: it publishes `cmd` and reads `odom` and `truth`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic on their own data
 
+mod common;
+use common::{free_port, Proc};
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use tubefleet_proto as proto;
@@ -23,21 +25,6 @@ control_period = 0.02
 kind = "serial"
 path = "/nonexistent"
 "#;
-
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("port")
-}
 
 fn write_config(name: &str) -> std::path::PathBuf {
     let p = std::env::temp_dir().join(format!("tubefleet-{name}-{}.toml", std::process::id()));
