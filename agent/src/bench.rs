@@ -14,6 +14,10 @@
 //! Quantiles use the nearest-rank definition: the q-quantile of n sorted samples is the
 //! sample at index ⌈q·n⌉ − 1, so p99 of fewer than 100 samples is the maximum.
 //!
+//! The scenario's `solve_budget` is not enforced here (the run stays the reproducible
+//! lock step): the report counts the robot-ticks whose two stages took longer than it
+//! ([`crate::realtime::over_budget_ticks`]), beside the quantiles.
+//!
 //! This module measures; it never judges speed. Tests check the shape of the report.
 
 use std::num::NonZeroUsize;
@@ -75,6 +79,11 @@ pub struct BenchReport {
     pub fallback_ticks: usize,
     /// Solve-time quantiles \[ms\].
     pub solve_ms: SolveTimes,
+    /// The scenario's solve budget of a tick \[ms\] (`solve_budget`, default dt/2).
+    pub solve_budget_ms: f64,
+    /// Robot-ticks whose Stage 1 + Stage 2 took longer than the budget (counted, not
+    /// enforced: the benchmark is lock step).
+    pub over_budget_ticks: usize,
     /// The tube the controller designed (DI-DTMPC; `None` for DMPC): what a peer
     /// formulation of the same problem needs (`bench/casadi_peer.py` reads it).
     pub tube: Option<TubeFigures>,
@@ -246,6 +255,8 @@ pub fn run(
             .filter(|r| matches!(r.status, TickStatus::Fallback(_)))
             .count(),
         solve_ms: SolveTimes::of(&res.records),
+        solve_budget_ms: sc.solve_budget() * 1e3,
+        over_budget_ticks: crate::realtime::over_budget_ticks(&sc, &res.records),
         tube,
     })
 }
@@ -285,6 +296,11 @@ impl std::fmt::Display for BenchReport {
                 None => writeln!(f, "{name:<18} {:>10} {:>10} {:>10}", "-", "-", "-")?,
             }
         }
+        writeln!(
+            f,
+            "over the solve budget of {} ms: {} of {} robot-ticks (counted, not enforced)",
+            self.solve_budget_ms, self.over_budget_ticks, self.samples
+        )?;
         writeln!(f, "fallback ticks: {}", self.fallback_ticks)?;
         write!(
             f,
@@ -356,6 +372,8 @@ mod tests {
         let tube = r.tube.unwrap();
         assert!(tube.r_p > 0.0 && tube.h_theta > 0.0 && tube.k_y > 0.0);
         assert_eq!((r.robots, r.ticks, r.samples, r.horizon), (5, 3, 15, 30));
+        assert_eq!(r.solve_budget_ms, 100.0);
+        assert!(r.over_budget_ticks <= r.samples);
         for q in [r.solve_ms.stage1, r.solve_ms.stage2, r.solve_ms.total] {
             let q = q.unwrap();
             assert!(0.0 <= q.median && q.median <= q.p99 && q.p99 <= q.max);
@@ -370,6 +388,7 @@ mod tests {
             "max",
             "2 threads",
             "real time",
+            "over the solve budget of 100 ms",
         ] {
             assert!(text.contains(word), "{word} missing in\n{text}");
         }

@@ -13,7 +13,11 @@
 //! 3. Stage 1, Stage 2 (neighbours per the table's rules), control law — except at the
 //!    agent's first tick with a pose, which announces a stationary plan and commands
 //!    zero, so that every pair holds a pair of plans before anyone moves (also after a
-//!    restart); before its first pose the agent publishes no plan and commands zero;
+//!    restart); before its first pose the agent publishes no plan and commands zero.
+//!    The two stages have the scenario's `solve_budget` on the monotonic clock
+//!    ([`crate::realtime`], "The solve budget"): a stage that runs out keeps the best
+//!    plan that passed its checks or falls back (`OverBudget`); each tick over the
+//!    budget is logged and counted, and its solve times in the status show it;
 //! 4. publish `cmd` to the gateway, the quantised plan, and the status.
 //!
 //! The command is a [`proto::OmniCmd`]: (v, ω) and, for `model = "omni3"`, the lateral
@@ -39,7 +43,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tubefleet_proto::{self as proto, keys, Cmd, Goal, Odom, PlanMsg, Pose2, Status, Truth};
 
 use crate::neighbours::{NeighbourRules, NeighbourTable, TickNeighbour};
-use crate::realtime::{agent_config, GATEWAY_TIMEOUT_S};
+use crate::realtime::{agent_config, solve_deadline, GATEWAY_TIMEOUT_S};
 use crate::scenario::Scenario;
 use tubefleet_mpc::model::{wrap_angle, State};
 use tubefleet_mpc::{Controller, Neighbour, TickOutput, TickStatus};
@@ -315,6 +319,8 @@ pub async fn run(
     let mut seq: u32 = (now_unix_us() / 1000) as u32;
     let mut waiting_logged = false;
     let mut counters = proto::Counters::default();
+    let mut over_budget_ticks: u64 = 0;
+    let budget_ms = scenario.solve_budget() * 1e3;
     let mut last_goal_seq: Option<u32> = None;
     let mut x_est: State = spec.start;
     let plant = scenario.robot_model();
@@ -479,10 +485,11 @@ pub async fn run(
             (TickOutput::announce(k, &x_est, scenario.horizon), 0.0, 0.0)
         } else {
             let t0 = Instant::now();
-            ctl.stage1(k, &x_est, &neighbours);
+            let deadline = solve_deadline(&scenario, t0);
+            ctl.stage1_within(k, &x_est, &neighbours, Some(&deadline));
             let stage1_ms = t0.elapsed().as_secs_f64() * 1e3;
             let t1 = Instant::now();
-            let out = ctl.stage2(k, &x_est, &neighbours);
+            let out = ctl.stage2_within(k, &x_est, &neighbours, Some(&deadline));
             let solved = t0.elapsed();
             if recent_solve_us.len() == RECENT_SOLVES {
                 recent_solve_us.remove(0);
@@ -491,6 +498,18 @@ pub async fn run(
             (out, stage1_ms, t1.elapsed().as_secs_f64() * 1e3)
         };
         last_u = out.u;
+        if stage1_ms + stage2_ms > budget_ms || out.over_budget() {
+            over_budget_ticks += 1;
+            tracing::warn!(
+                k,
+                stage1_ms,
+                stage2_ms,
+                budget_ms,
+                cut = out.over_budget(),
+                over_budget_ticks,
+                "tick over its solve budget"
+            );
+        }
         if tracing::enabled!(tracing::Level::DEBUG) {
             // The closest approach of this tick's plan to each neighbour's plan used
             // (id, distance [m], horizon step): the pair rows keep it ≥ g' + 2 r_p.
@@ -610,7 +629,12 @@ pub async fn run(
     let _ = cmd_pub.put(proto::encode(&zero_cmd(spec.id, seq))).await;
     drop(token);
     let _ = session.close().await;
-    tracing::info!(robot = spec.id, "agent stopped");
+    tracing::info!(
+        robot = spec.id,
+        fallback_ticks = counters.fallback_ticks,
+        over_budget_ticks,
+        "agent stopped"
+    );
     Ok(())
 }
 

@@ -1,10 +1,27 @@
 //! The networked agent's real-time allowances, shared by the agent and by the lock-step
 //! simulator when it replays the agents' rules (`fleet sim --plan-loss`, the agents'
-//! margin): the margin every clearance grows by, and the gateway's command timeout.
+//! margin): the margin every clearance grows by, the gateway's command timeout, and the
+//! time budget of a tick's solve.
+//!
+//! # The solve budget
+//! Each tick's Stage 1 + Stage 2 has the scenario's `solve_budget` ([`Scenario::solve_budget`],
+//! default dt/2), counted from the start of Stage 1. The agent enforces it: it hands the
+//! controller a [`Deadline`] on its monotonic clock ([`solve_deadline`]), and a stage that
+//! runs out keeps the best plan that passed its checks or falls back
+//! (`tubefleet_mpc::deadline`; `FallbackReason::OverBudget`, code 8 in the status). What
+//! must be reproducible for a seed — `fleet sim`, `fleet bench`, the acceptance table —
+//! passes no deadline, so the budget changes nothing there; they count instead the
+//! robot-ticks whose measured solve time was over it ([`over_budget_ticks`]). `fleet run`
+//! counts the same from the agents' statuses, whose solve times cover the cut ticks too.
+//! One definition of "over budget" therefore holds everywhere: Stage 1 + Stage 2 of a
+//! robot-tick took longer than the budget.
 
-use tubefleet_mpc::{ConfigError, ControllerConfig};
+use std::time::Instant;
+
+use tubefleet_mpc::{ConfigError, ControllerConfig, Deadline};
 
 use crate::scenario::Scenario;
+use crate::sim::TickRecord;
 
 /// The gateway's default command timeout [s] (`gateway` config `command_timeout`): a
 /// robot whose agent died keeps its last command this long, then stops.
@@ -52,4 +69,22 @@ pub fn agent_config(s: &Scenario, margin: f64) -> Result<ControllerConfig, Confi
         .controller_config()
         .relaxable(Some(margin.max(0.0)))
         .build()
+}
+
+/// The deadline of a solve that starts at `start`: the scenario's budget on the
+/// monotonic clock. Time the stages from the same instant, and their sum is over the
+/// budget whenever the deadline cut a stage.
+pub fn solve_deadline(s: &Scenario, start: Instant) -> Deadline {
+    Deadline::new(s.solve_budget(), move || start.elapsed().as_secs_f64())
+}
+
+/// The robot-ticks of `records` whose Stage 1 + Stage 2 took longer than the scenario's
+/// solve budget (a record without solve times, a tick `fleet run` has no status of,
+/// does not count).
+pub fn over_budget_ticks(s: &Scenario, records: &[TickRecord]) -> usize {
+    let budget_ms = s.solve_budget() * 1e3;
+    records
+        .iter()
+        .filter(|r| r.stage1_ms + r.stage2_ms > budget_ms)
+        .count()
 }

@@ -275,6 +275,11 @@ pub fn table(summary: &Summary, metrics: &Metrics) -> String {
         );
     }
     let _ = writeln!(o, "fallback ticks          {:>9}", f.fallback_ticks);
+    let _ = writeln!(
+        o,
+        "over solve budget       {:>9}  (solve_budget {} ms, Stage 1 + 2 of a robot-tick)",
+        f.over_budget_ticks, f.solve_budget_ms
+    );
     for (name, q) in [
         ("stage 1", f.solve_time_ms.stage1),
         ("stage 2", f.solve_time_ms.stage2),

@@ -17,6 +17,7 @@
 //!     "min_obstacle_clearance_samples": 0.13 | null,
 //!     "max_input_violation": 0.0, "max_workspace_violation": 0.0,
 //!     "fallback_ticks": 0,                     // robot-ticks that fell back
+//!     "solve_budget_ms": 100.0, "over_budget_ticks": 0,  // Stage 1 + 2 over the budget
 //!     "max_connectivity_distance": 1.42,       // only with `connectivity` pairs
 //!     "solve_time_ms": { "stage1": { "median", "p99", "max" } | null,
 //!                        "stage2": {...}, "total": {...} },
@@ -97,6 +98,12 @@ pub struct FleetSummary {
     pub max_workspace_violation: f64,
     /// Robot-ticks that fell back to the shifted previous plan.
     pub fallback_ticks: usize,
+    /// The scenario's solve budget of a tick \[ms\] (`solve_budget`, default dt/2).
+    pub solve_budget_ms: f64,
+    /// Robot-ticks whose Stage 1 + Stage 2 took longer than the budget
+    /// ([`crate::realtime::over_budget_ticks`]: enforced by `fleet run`'s agents, only
+    /// counted in lock step).
+    pub over_budget_ticks: usize,
     /// Largest distance between the robots of a `connectivity` pair in continuous time
     /// \[m\]; absent without pairs.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -270,6 +277,8 @@ impl Summary {
                 max_input_violation: m.max_input_violation,
                 max_workspace_violation: m.max_workspace_violation,
                 fallback_ticks: m.fallback_ticks,
+                solve_budget_ms: s.solve_budget() * 1e3,
+                over_budget_ticks: crate::realtime::over_budget_ticks(s, &res.records),
                 max_connectivity_distance: m.max_connectivity_distance,
                 solve_time_ms: SolveTimes::of(&res.records),
                 all_reached: m.all_reached(),

@@ -49,14 +49,24 @@
 //!   open loop. A measured state far outside the tube around the nominal (the wheels
 //!   did not follow) stops the robot where it is instead (`tracking_lost`). Each is a
 //!   [`TickStatus::Fallback`] with its reason.
+//! - **Time budget** ([`crate::deadline`]): a caller in real time passes a [`Deadline`]
+//!   ([`Controller::step_within`]); Stage 1 may use [`STAGE1_SHARE`] of it, Stage 2 the
+//!   rest. A stage whose QP the budget cut keeps the last SQP iterate when at least one QP
+//!   of it solved and, for Stage 2, that iterate passes the same checks as a finished
+//!   solve (no safety slack, the exact rollout check); a Stage 1 with nothing usable
+//!   gives the shifted previous warm start (as a failed one), a Stage 2 with nothing
+//!   usable falls back ([`FallbackReason::OverBudget`]). Either stage's
+//!   [`StageReport::over_budget`] records the cut. Without a deadline nothing changes.
 //!
-//! The controller is pure: no I/O, no clock, no threads; callers time the stages.
+//! The controller is pure: no I/O, no clock, no threads; callers time the stages and
+//! supply the clock of the budget.
 
 use std::collections::BTreeMap;
 
 use crate::config::{ConfigError, ControllerConfig, ControllerKind, Stage2Init};
 use crate::coupling::{Neighbour, ROWS_PER_NEIGHBOUR};
-use crate::model::{self, Input, InputSet, RobotModel, State};
+use crate::deadline::{Deadline, STAGE1_SHARE};
+use crate::model::{Input, InputSet, RobotModel, State};
 use crate::ocp::{ConnRow, Kind, NbRow, Ocp, OcpData, OcpSpec};
 use crate::plan::Plan;
 use crate::tick::{FallbackReason, StageReport, TickOutput, TickStatus};
@@ -68,13 +78,6 @@ pub const TERMINAL_WEIGHT: f64 = 10.0;
 const COLD_ITERATIONS: u32 = 8;
 /// Safety slack above which a tick falls back [m]: see [`crate::ocp::SLACK_ACCEPT`].
 const SLACK_TOL: f64 = crate::ocp::SLACK_ACCEPT;
-/// How far beyond the tube and the relaxable margin the measured position may be from
-/// the nominal [m], and the heading beyond h_θ [rad], before the tick counts the
-/// tracking as lost (`Controller::tracking_lost`). Networked agents on paper-sim are
-/// within 34 mm and 0.49 rad of their nominal (11 lossy netns runs, 3700 ticks: r_p
-/// 13 mm, margin 15 mm, h_θ 0.18 rad); a gateway that stalled for 2.4 s put one 86 mm and
-/// 1.3 rad off after a tick and 0.4 m off later.
-const TRACKING_SLACK: [f64; 2] = [0.03, 0.6];
 
 /// One robot's controller, allocated once and re-solved every tick.
 #[derive(Debug)]
@@ -284,6 +287,18 @@ impl Controller {
     /// not move is part of the room, and a warm start through it would pull Stage 2
     /// (consistency tube) into a stall behind it.
     pub fn stage1(&mut self, k: u64, x: &State, neighbours: &[Neighbour<'_>]) {
+        self.stage1_within(k, x, neighbours, None);
+    }
+
+    /// [`Controller::stage1`] within [`STAGE1_SHARE`] of `deadline`'s budget (None: no
+    /// limit). See [`Controller::step_within`].
+    pub fn stage1_within(
+        &mut self,
+        k: u64,
+        x: &State,
+        neighbours: &[Neighbour<'_>],
+        deadline: Option<&Deadline>,
+    ) {
         self.stage1_report = StageReport::default();
         self.stage1_failed = false;
         if self.cfg.kind != ControllerKind::DiDtmpc {
@@ -331,9 +346,17 @@ impl Controller {
             fallback_us: &[],
         };
         let iters = if cold { COLD_ITERATIONS } else { 1 };
+        ocp.qp_mut()
+            .set_deadline(deadline.map(|d| d.share(STAGE1_SHARE)));
         let out = ocp.sqp(&data, iters, iters);
+        let cut = ocp.qp_mut().ran_out();
+        ocp.qp_mut().set_deadline(None);
         self.stage1_report = StageReport::from_sqp(&out);
-        let plan = if out.failed {
+        self.stage1_report.over_budget = cut;
+        // Cut after a QP that solved: the iterate is that QP's rollout (`Ocp::sqp` leaves
+        // it so), an SQP iterate that is short of converged, which a warm start may be.
+        let usable = !out.failed || (cut && out.sqp_iterations >= 2);
+        let plan = if !usable {
             self.stage1_failed = true;
             // The shifted previous warm start, rolled out from the anchor.
             ocp.seed(anchor, &us);
@@ -360,6 +383,18 @@ impl Controller {
 
     /// Stage 2 (eq. 17–18) and the control law (19) for tick `k`. Callers time it.
     pub fn stage2(&mut self, k: u64, x: &State, neighbours: &[Neighbour<'_>]) -> TickOutput {
+        self.stage2_within(k, x, neighbours, None)
+    }
+
+    /// [`Controller::stage2`] within what is left of `deadline` (None: no limit). See
+    /// [`Controller::step_within`].
+    pub fn stage2_within(
+        &mut self,
+        k: u64,
+        x: &State,
+        neighbours: &[Neighbour<'_>],
+        deadline: Option<&Deadline>,
+    ) -> TickOutput {
         let n = self.cfg.horizon;
         let warm_start = self.warm.take();
         if let Some(w) = &warm_start {
@@ -482,6 +517,7 @@ impl Controller {
             .unwrap_or_default();
         let turning_round = reseeded && self.goal_behind(x);
         let ocp = &mut self.stage2_ocp;
+        ocp.qp_mut().set_deadline(deadline.cloned());
         ocp.seed(x0, &us0);
         let data = OcpData {
             anchor: *x,
@@ -500,6 +536,9 @@ impl Controller {
             (1, 3)
         };
         let mut out = ocp.sqp(&data, min_it, max_it);
+        // Whether the budget cut the solve `out` comes from (the other-side re-seed below
+        // replaces it only when that one solved).
+        let cut = ocp.qp_mut().ran_out();
         if reseeded && (out.failed || out.max_safe_slack > SLACK_TOL) {
             // The seed's way round an obstacle may be closed (by a neighbour's plane), and
             // the SQP does not change sides: every tick re-seeds the same and needs the
@@ -520,6 +559,18 @@ impl Controller {
             }
         }
         let ocp = &mut self.stage2_ocp;
+        let any_cut = ocp.qp_mut().ran_out();
+        ocp.qp_mut().set_deadline(None);
+        if out.failed && cut && out.sqp_iterations >= 2 && out.max_safe_slack <= SLACK_TOL {
+            // Cut after a QP that solved: the iterate is that QP's rollout (`Ocp::sqp`
+            // leaves it so, with that QP's slack in `out`). It is the plan when it passes
+            // the exact checks of a finished solve; otherwise the tick falls back below.
+            let v = ocp.rollout_violation(&data);
+            if v <= crate::ocp::ROLLOUT_TOL {
+                out.failed = false;
+                out.rollout_violation = v;
+            }
+        }
         let slow = 0.1 * self.cfg.v_bounds[1];
         let model = self.cfg.model;
         let waits = ocp.inputs().first().is_none_or(|u| model.speed(u) < slow);
@@ -541,8 +592,11 @@ impl Controller {
         if cold && !out.failed && out.max_safe_slack <= SLACK_TOL {
             Self::turn_first(ocp, &self.cfg, self.settle, self.goal, &data, &mut out);
         }
-        let report = StageReport::from_sqp(&out);
-        let reason = if out.failed {
+        let mut report = StageReport::from_sqp(&out);
+        report.over_budget = any_cut;
+        let reason = if out.failed && cut {
+            Some(FallbackReason::OverBudget)
+        } else if out.failed {
             Some(FallbackReason::Stage2Failed)
         } else if out.max_safe_slack > SLACK_TOL {
             Some(FallbackReason::SlackActive)
@@ -551,10 +605,13 @@ impl Controller {
         } else {
             None
         };
-        self.last_needed_slack = matches!(
-            reason,
-            Some(FallbackReason::SlackActive | FallbackReason::Stage2Failed)
-        );
+        if reason != Some(FallbackReason::OverBudget) {
+            // A tick the budget cut says nothing about the slack the rows need.
+            self.last_needed_slack = matches!(
+                reason,
+                Some(FallbackReason::SlackActive | FallbackReason::Stage2Failed)
+            );
+        }
         if let Some(r) = reason {
             return self.fallback(k, x, r, report, warm_start, coupled);
         }
@@ -591,7 +648,7 @@ impl Controller {
     }
 
     /// Control law (19) within U (DMPC: the nominal input itself, saturated).
-    fn apply(&self, x: &State, nominal: &State, u_nominal: &Input) -> Input {
+    pub(crate) fn apply(&self, x: &State, nominal: &State, u_nominal: &Input) -> Input {
         let c = &self.cfg;
         match c.kind {
             ControllerKind::DiDtmpc if x.iter().all(|v| v.is_finite()) => {
@@ -599,29 +656,6 @@ impl Controller {
             }
             _ => self.u_set.saturate(*u_nominal),
         }
-    }
-
-    /// Whether the measured state `x` is so far from the nominal of tick `k` (the
-    /// previous plan's state) that the tube no longer holds: the position more than
-    /// r_p + the relaxable margin + `TRACKING_SLACK[0]` off, or the heading more than
-    /// h_θ + `TRACKING_SLACK[1]`. Following the plan from there would be the control
-    /// law (19) outside the set it is designed for, saturated, chasing a nominal that
-    /// the neighbours believe is where the robot is: after a 2.4 s gateway stall it
-    /// drove a robot through an obstacle's margin and to 0.11 m of another (netns,
-    /// 20 % loss). Only DI-DTMPC has a nominal to lose (DMPC plans from `x`).
-    pub fn tracking_lost(&self, k: u64, x: &State) -> bool {
-        if self.cfg.kind != ControllerKind::DiDtmpc {
-            return false;
-        }
-        let Some(p) = self.prev.as_ref().filter(|p| p.is_finite()) else {
-            return false;
-        };
-        let z = p.state_at(k);
-        let relax = self.cfg.relaxable.unwrap_or(self.tube.r_p);
-        let pos = (x[0] - z[0]).hypot(x[1] - z[1]);
-        let heading = model::wrap_angle(x[2] - z[2]).abs();
-        pos > self.tube.r_p + relax + TRACKING_SLACK[0]
-            || heading > self.tube.h_theta + TRACKING_SLACK[1]
     }
 
     /// The radius [m] of the terminal ball the nominal plan is held to at its goal (γ₀ is
@@ -646,80 +680,30 @@ impl Controller {
         }
     }
 
-    /// How far [m] a plan of this robot can start from where its previous plan has it
-    /// while it tracks (no `tracking_lost` stop): the measured state is within
-    /// r_p + the relaxable margin + `TRACKING_SLACK[0]` of that point and the new nominal
-    /// start within r_p of the measured state (18a). Neighbours use the same figure for
-    /// this robot (they share the configuration) to bound where its plans they miss are.
-    pub(crate) fn anchor_jump(&self) -> f64 {
-        let relax = self.cfg.relaxable.unwrap_or(self.tube.r_p);
-        2.0 * self.tube.r_p + relax + TRACKING_SLACK[0]
-    }
-
-    /// The tick of a robot that lost its tracking: stop (u = 0; a unicycle stops at
-    /// once) and publish a plan that stands at the measured state, so the neighbours
-    /// see where the robot is; the next tick finds a stalled plan and re-seeds from it.
-    fn stop_here(
-        &mut self,
-        k: u64,
-        x: &State,
-        warm_start: Option<Plan>,
-        coupled: Vec<u32>,
-    ) -> TickOutput {
-        let plan = Plan::stationary(k, *x, self.cfg.horizon);
-        self.prev = Some(plan.clone());
-        TickOutput {
-            u: self.u_set.saturate([0.0; 3]),
-            u_nominal: [0.0; 3],
-            plan,
-            warm_start,
-            status: TickStatus::Fallback(FallbackReason::TrackingLost),
-            stage1: self.stage1_report,
-            stage2: StageReport::default(),
-            coupled,
-            late: self.late.clone(),
-        }
-    }
-
-    fn fallback(
-        &mut self,
-        k: u64,
-        x: &State,
-        reason: FallbackReason,
-        stage2: StageReport,
-        warm_start: Option<Plan>,
-        coupled: Vec<u32>,
-    ) -> TickOutput {
-        let n = self.cfg.horizon;
-        let plan = match self.prev.as_ref() {
-            Some(p) if p.is_finite() => self.brake_before_conflict(p.shifted(k)),
-            _ if x.iter().all(|v| v.is_finite()) => Plan::stationary(k, *x, n),
-            _ => Plan::stationary(k, [0.0; 3], n),
-        };
-        let u_nominal = plan.inputs.first().copied().unwrap_or([0.0; 3]);
-        let u = match self.prev {
-            Some(_) => self.apply(x, &plan.states[0], &u_nominal),
-            None => self.u_set.saturate([0.0; 3]),
-        };
-        if self.prev.is_some() || x.iter().all(|v| v.is_finite()) {
-            self.prev = Some(plan.clone());
-        }
-        TickOutput {
-            u,
-            u_nominal,
-            plan,
-            warm_start,
-            status: TickStatus::Fallback(reason),
-            stage1: self.stage1_report,
-            stage2,
-            coupled,
-            late: self.late.clone(),
-        }
-    }
-
     /// Stage 1 then Stage 2.
     pub fn step(&mut self, k: u64, x: &State, neighbours: &[Neighbour<'_>]) -> TickOutput {
-        self.stage1(k, x, neighbours);
-        self.stage2(k, x, neighbours)
+        self.step_within(k, x, neighbours, None)
+    }
+
+    /// Stage 1 then Stage 2 within the time budget `deadline` (None: no limit, exactly
+    /// [`Controller::step`]). Stage 1 may use [`STAGE1_SHARE`] of the budget and Stage 2
+    /// what is left of the whole; a QP does not start once its share is spent. What a cut
+    /// stage keeps is in the module docs ("Time budget"); the tick is then a solved tick
+    /// with [`TickOutput::over_budget`] set, a [`FallbackReason::Stage1Failed`] tick (Stage 1
+    /// had nothing usable, Stage 2 solved), or a [`FallbackReason::OverBudget`] fallback. A
+    /// deadline that does not run out gives the plans of no deadline, bit for bit.
+    pub fn step_within(
+        &mut self,
+        k: u64,
+        x: &State,
+        neighbours: &[Neighbour<'_>],
+        deadline: Option<&Deadline>,
+    ) -> TickOutput {
+        self.stage1_within(k, x, neighbours, deadline);
+        self.stage2_within(k, x, neighbours, deadline)
     }
 }
+
+#[cfg(test)]
+#[path = "controller_tests.rs"]
+mod tests;

@@ -11,6 +11,7 @@
 //! - [`model`]: the kinematics, their discretisation and Jacobians;
 //! - [`tube`]: the ancillary controller K, the invariant set H and the tightened sets
 //!   (the unicycle's; [`tube_omni`] the omnidirectional robot's);
+//! - [`deadline`]: a tick's time budget, on the caller's clock;
 //! - [`qp`]: the sparse QP over Clarabel (the solver interface);
 //! - [`ocp`]: Stage 1, Stage 2 and DMPC transcribed as QPs, solved by SQP;
 //! - [`plan`], [`tick`]: what a tick takes and produces;
@@ -18,8 +19,8 @@
 //!   safety argument for robot pairs;
 //! - [`connectivity`]: pairs that must stay within a distance (case study 2);
 //! - [`liveness`]: arrival and the deadlock rules;
-//! - [`controller`]: one robot's tick, Stage 1 → Stage 2 → control law (19), and the
-//!   fallback.
+//! - [`controller`]: one robot's tick, Stage 1 → Stage 2 → control law (19);
+//!   [`fallback`]: the tick that cannot use a fresh plan.
 //!
 //! # What is argued, and what is not yet
 //! - **Safety at the samples** ([`coupling`], [`tube`]): each coupled pair keeps to its
@@ -48,6 +49,8 @@ pub mod config;
 pub mod connectivity;
 pub mod controller;
 pub mod coupling;
+pub mod deadline;
+pub mod fallback;
 pub mod liveness;
 pub mod model;
 pub mod ocp;
@@ -63,6 +66,7 @@ pub use config::{
 };
 pub use controller::Controller;
 pub use coupling::{Neighbour, NeighbourRole, NEIGHBOUR_HYSTERESIS};
+pub use deadline::Deadline;
 pub use model::{Input, InputSet, Integrator, Omni3, RobotModel, State};
 pub use plan::Plan;
 pub use tick::{FallbackReason, StageReport, TickOutput, TickStatus};

@@ -286,6 +286,12 @@ impl Ocp {
         &self.us
     }
 
+    /// The QP this problem is solved through (the controller sets the tick's deadline on
+    /// it and asks it whether the deadline cut a solve, `crate::deadline`).
+    pub(crate) fn qp_mut(&mut self) -> &mut SparseQp {
+        &mut self.qp
+    }
+
     /// Sets the iterate to the rollout of `us` (N inputs; missing ones are zero, extra
     /// ones ignored) from `x0`.
     pub fn seed(&mut self, x0: State, us: &[Input]) {

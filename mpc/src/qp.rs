@@ -13,11 +13,17 @@
 //! infinite `b` only at construction (an infinite `b` passed to `update_b` reaches the
 //! iterates as is), and its presolver, which removes infinite rows, disables updates.
 //! We therefore build with `presolve_enable = false` and never pass infinities.
+//!
+//! A [`Deadline`] set with [`SparseQp::set_deadline`] bounds each solve: a QP does not
+//! start once it is spent, and otherwise Clarabel's `time_limit` is what is left
+//! ([`crate::deadline`]). Without one the limit is infinite, Clarabel's default.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
+
+use crate::deadline::Deadline;
 
 /// Row counts of each cone, in order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -44,6 +50,9 @@ pub enum QpStatus {
     Solved,
     /// Infeasible, iteration limit or numerical failure.
     Failed,
+    /// The deadline was spent before the solve began, or ran out during it (Clarabel's
+    /// `MaxTime`): no solution.
+    OverBudget,
 }
 
 /// Why a QP could not be set up or updated.
@@ -119,6 +128,10 @@ pub struct SparseQp {
     pub z: Vec<f64>,
     /// Interior-point iterations of the last solve.
     pub iterations: u32,
+    /// The time budget of the solves ([`SparseQp::set_deadline`]).
+    deadline: Option<Deadline>,
+    /// A solve since the deadline was set ended [`QpStatus::OverBudget`].
+    ran_out: bool,
 }
 
 impl std::fmt::Debug for SparseQp {
@@ -197,7 +210,21 @@ impl SparseQp {
             settings,
             z: vec![0.0; n],
             iterations: 0,
+            deadline: None,
+            ran_out: false,
         }
+    }
+
+    /// Bounds the solves from now on by `deadline` (None: no limit), and clears
+    /// [`SparseQp::ran_out`].
+    pub fn set_deadline(&mut self, deadline: Option<Deadline>) {
+        self.deadline = deadline;
+        self.ran_out = false;
+    }
+
+    /// Whether a solve since the last [`SparseQp::set_deadline`] ran out of time.
+    pub fn ran_out(&self) -> bool {
+        self.ran_out
     }
 
     /// Number of variables.
@@ -238,8 +265,24 @@ impl SparseQp {
         if !data_ok {
             return Ok(QpStatus::Failed);
         }
+        let limit = self
+            .deadline
+            .as_ref()
+            .map_or(f64::INFINITY, Deadline::remaining);
+        if limit <= 0.0 {
+            self.iterations = 0;
+            self.ran_out = true;
+            return Ok(QpStatus::OverBudget);
+        }
+        self.settings.time_limit = limit;
         match self.solver.as_mut() {
             Some(s) => {
+                // Only the limit changes, and only when there is a deadline (the settings
+                // are copied: Clarabel checks an update against what it was built with).
+                if s.settings().time_limit.to_bits() != limit.to_bits() {
+                    s.update_settings(self.settings.clone())
+                        .map_err(|e| QpError::Solver(e.to_string()))?;
+                }
                 s.update_P(&self.asm.p)
                     .and_then(|_| s.update_q(&self.asm.q))
                     .and_then(|_| s.update_A(&self.a_nz))
@@ -280,6 +323,10 @@ impl SparseQp {
         };
         s.solve();
         self.iterations = s.solution.iterations;
+        if s.solution.status == SolverStatus::MaxTime {
+            self.ran_out = true;
+            return Ok(QpStatus::OverBudget);
+        }
         let ok = matches!(
             s.solution.status,
             SolverStatus::Solved | SolverStatus::AlmostSolved
@@ -393,5 +440,65 @@ mod tests {
             a.a(0, 1, 1.0);
         }
         assert!(qp.solve().is_err());
+    }
+
+    fn small_qp() -> SparseQp {
+        SparseQp::new(
+            2,
+            Cones {
+                zero: 1,
+                nonneg: 1,
+                soc3: 1,
+            },
+        )
+    }
+
+    fn fill(qp: &mut SparseQp) {
+        let a = qp.begin();
+        a.p[0] = 1.0;
+        a.p[1] = 1.0;
+        a.q[0] = -1.0;
+        a.q[1] = -1.0;
+        a.a(0, 0, 1.0);
+        a.a(0, 1, 1.0);
+        a.b[0] = 1.0;
+        a.a(1, 0, 1.0);
+        a.b[1] = 0.3;
+        a.b[2] = 2.0;
+        a.a(3, 0, -1.0);
+        a.a(4, 1, -1.0);
+    }
+
+    #[test]
+    fn a_spent_deadline_refuses_the_solve_and_one_with_time_left_changes_nothing() {
+        let bits = |qp: &SparseQp| qp.z.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let mut free = small_qp();
+        fill(&mut free);
+        assert_eq!(free.solve().ok(), Some(QpStatus::Solved));
+        // Spent before the first solve: nothing is built or solved, and the pattern
+        // recorded by that assembly still holds for the next one.
+        let mut qp = small_qp();
+        qp.set_deadline(Some(Deadline::new(0.01, || 0.02)));
+        fill(&mut qp);
+        assert_eq!(qp.solve().ok(), Some(QpStatus::OverBudget));
+        assert!(qp.ran_out());
+        assert_eq!(qp.z, [0.0, 0.0]);
+        // Time left (on a clock that stands still): Clarabel gets it as its limit and
+        // the solution is the very one without a deadline.
+        qp.set_deadline(Some(Deadline::new(1e6, || 0.0)));
+        assert!(!qp.ran_out());
+        fill(&mut qp);
+        assert_eq!(qp.solve().ok(), Some(QpStatus::Solved));
+        assert_eq!(bits(&qp), bits(&free));
+        // A limit no interior-point iteration can keep: Clarabel's own `MaxTime`.
+        qp.set_deadline(Some(Deadline::new(1e-12, || 0.0)));
+        fill(&mut qp);
+        assert_eq!(qp.solve().ok(), Some(QpStatus::OverBudget));
+        assert!(qp.ran_out());
+        // No deadline again: the limit is lifted.
+        qp.set_deadline(None);
+        fill(&mut qp);
+        assert_eq!(qp.solve().ok(), Some(QpStatus::Solved));
+        assert_eq!(bits(&qp), bits(&free));
     }
 }

@@ -28,6 +28,11 @@ pub enum FallbackReason {
     /// or motor link that stalled, a robot held or pushed). The tick stops the robot
     /// where it is and publishes that; the next tick plans afresh from there.
     TrackingLost,
+    /// The tick's time budget ([`crate::Deadline`]) ran out in Stage 2 before it had a
+    /// plan that passed the checks above: the shifted previous plan, as for a failed
+    /// Stage 2. (A Stage 1 cut short with nothing usable is [`Self::Stage1Failed`], and
+    /// Stage 2 still runs; [`StageReport::over_budget`] tells the two causes apart.)
+    OverBudget,
     /// A networked agent's tick that fell back for a reason the recorder does not know
     /// (a status code of a newer agent).
     Unreported,
@@ -45,6 +50,7 @@ impl FallbackReason {
             Self::InvalidState => 5,
             Self::NeighbourLate => 6,
             Self::TrackingLost => 7,
+            Self::OverBudget => 8,
             Self::Unreported => 255,
         }
     }
@@ -61,6 +67,7 @@ impl FallbackReason {
             5 => Self::InvalidState,
             6 => Self::NeighbourLate,
             7 => Self::TrackingLost,
+            8 => Self::OverBudget,
             _ => Self::Unreported,
         })
     }
@@ -91,6 +98,10 @@ pub struct StageReport {
     pub max_soft_slack: f64,
     /// Largest violation of the exact safety constraints by the nonlinear rollout [m].
     pub rollout_violation: f64,
+    /// The tick's time budget cut a QP of this stage short ([`crate::deadline`]): the
+    /// stage kept the last iterate that passed its checks, or had none (Stage 1: the
+    /// shifted previous warm start; Stage 2: [`FallbackReason::OverBudget`]).
+    pub over_budget: bool,
 }
 
 impl StageReport {
@@ -102,6 +113,7 @@ impl StageReport {
             max_slack_step: o.max_safe_slack_step,
             max_soft_slack: o.max_soft_slack,
             rollout_violation: o.rollout_violation,
+            over_budget: false,
         }
     }
 }
@@ -132,6 +144,12 @@ pub struct TickOutput {
 }
 
 impl TickOutput {
+    /// Whether the tick's time budget cut either stage short ([`StageReport::over_budget`]);
+    /// the tick may still have solved.
+    pub fn over_budget(&self) -> bool {
+        self.stage1.over_budget || self.stage2.over_budget
+    }
+
     /// A networked agent's first tick (at start and after a restart): it announces that
     /// it stands where it is and commands zero. A robot that plans before its
     /// neighbours hold a plan of it could pick a plan that crosses theirs (nobody is
@@ -167,6 +185,7 @@ mod tests {
             InvalidState,
             NeighbourLate,
             TrackingLost,
+            OverBudget,
             Unreported,
         ] {
             assert_ne!(r.code(), 0);

@@ -1,0 +1,197 @@
+//! Unit tests of [`super`]: the time budget of a tick ([`crate::deadline`]) on fake
+//! clocks, so that no outcome depends on the machine's speed.
+
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::Arc;
+
+use super::*;
+use crate::config::Obstacle;
+
+/// A robot crossing a room with an obstacle on the straight way.
+fn controller() -> Controller {
+    controller_with(vec![Obstacle {
+        center: [0.9, 0.9],
+        radius: 0.1,
+    }])
+}
+
+fn controller_with(obstacles: Vec<Obstacle>) -> Controller {
+    let cfg = ControllerConfig::builder()
+        .obstacles(obstacles)
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    Controller::new(&cfg, 1, [1.8, 1.8, std::f64::consts::FRAC_PI_4])
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
+const START: State = [0.2, 0.2, std::f64::consts::FRAC_PI_4];
+
+/// Drives `c` for `ticks` ticks from `x` without a deadline, the nominal model as plant.
+fn drive(c: &mut Controller, x: &mut State, ticks: u64) -> u64 {
+    for k in 0..ticks {
+        let out = c.step(k, x, &[]);
+        *x = c.cfg.model.step(x, &out.u, c.cfg.dt, c.cfg.integrator);
+    }
+    ticks
+}
+
+/// A clock that reads 0 for the first `calls` readings and then far past any budget:
+/// the QPs that start after `calls` readings find the budget spent (each QP reads the
+/// clock once, before it starts).
+fn spent_after(calls: u32, budget: f64) -> Deadline {
+    let n = Arc::new(AtomicU32::new(0));
+    Deadline::new(budget, move || {
+        if n.fetch_add(1, Ordering::Relaxed) < calls {
+            0.0
+        } else {
+            1e3
+        }
+    })
+}
+
+fn bits(p: &Plan) -> Vec<u64> {
+    p.states
+        .iter()
+        .flatten()
+        .chain(p.inputs.iter().flatten())
+        .map(|v| v.to_bits())
+        .collect()
+}
+
+#[test]
+fn a_spent_budget_falls_back_to_the_shifted_plan_with_its_reason() {
+    let mut c = controller();
+    let mut x = START;
+    let k = drive(&mut c, &mut x, 5);
+    let before = c
+        .previous_plan()
+        .cloned()
+        .unwrap_or_else(|| panic!("no plan"));
+    let spent = Deadline::new(0.1, || 0.25);
+    let out = c.step_within(k, &x, &[], Some(&spent));
+    assert_eq!(out.status, TickStatus::Fallback(FallbackReason::OverBudget));
+    assert!(out.stage1.over_budget && out.stage2.over_budget && out.over_budget());
+    assert_eq!((out.stage1.qp_iterations, out.stage2.qp_iterations), (0, 0));
+    // The safe fallback: the shifted previous plan (no neighbour to brake for), its
+    // first input under the control law, within U.
+    let shifted = before.shifted(k);
+    assert_eq!(bits(&out.plan), bits(&shifted));
+    assert_eq!(out.u_nominal, shifted.inputs[0]);
+    assert!(out.u.iter().all(|v| v.is_finite()));
+    assert_eq!(c.input_set().saturate(out.u), out.u);
+    // The next tick, with time to spare, solves again.
+    let x = c.cfg.model.step(&x, &out.u, c.cfg.dt, c.cfg.integrator);
+    let next = c.step(k + 1, &x, &[]);
+    assert_eq!(next.status, TickStatus::Solved);
+    assert!(!next.over_budget());
+}
+
+#[test]
+fn a_spent_budget_at_the_first_tick_stands_still() {
+    let mut c = controller();
+    let out = c.step_within(0, &START, &[], Some(&Deadline::new(0.1, || f64::NAN)));
+    assert_eq!(out.status, TickStatus::Fallback(FallbackReason::OverBudget));
+    assert_eq!(out.u, [0.0; 3]);
+    assert_eq!(
+        bits(&out.plan),
+        bits(&Plan::stationary(0, START, c.cfg.horizon))
+    );
+}
+
+#[test]
+fn a_budget_that_never_runs_out_gives_the_plans_of_no_budget_bit_for_bit() {
+    let (mut free, mut timed) = (controller(), controller());
+    // A clock that advances with every reading, so that each QP gets another finite
+    // time limit (and the solver's settings are updated before every solve).
+    let reads = Arc::new(AtomicU32::new(0));
+    let r = Arc::clone(&reads);
+    let budget = Deadline::new(1e6, move || f64::from(r.fetch_add(1, Ordering::Relaxed)));
+    let (mut xa, mut xb) = (START, START);
+    for k in 0..25 {
+        let a = free.step(k, &xa, &[]);
+        let b = timed.step_within(k, &xb, &[], Some(&budget));
+        assert_eq!(bits(&a.plan), bits(&b.plan), "tick {k}");
+        assert_eq!(
+            (a.status, a.stage1, a.stage2),
+            (b.status, b.stage1, b.stage2)
+        );
+        assert_eq!(a.u.map(f64::to_bits), b.u.map(f64::to_bits));
+        xa = free
+            .cfg
+            .model
+            .step(&xa, &a.u, free.cfg.dt, free.cfg.integrator);
+        xb = xa;
+    }
+    assert!(reads.load(Ordering::Relaxed) > 25, "the clock was not read");
+}
+
+#[test]
+fn a_stage2_cut_after_solved_qps_keeps_the_iterate_that_passes_the_checks() {
+    // The first tick's Stage 2 runs at least 4 SQP iterations (cold): the budget lets
+    // two QPs start and refuses the third. In an open room the second iterate is safe.
+    let mut c = controller_with(vec![Obstacle {
+        center: [0.4, 1.6],
+        radius: 0.1,
+    }]);
+    c.stage1(0, &START, &[]);
+    let out = c.stage2_within(0, &START, &[], Some(&spent_after(2, 0.1)));
+    assert!(out.stage2.over_budget && !out.stage1.over_budget);
+    assert_eq!(out.stage2.sqp_iterations, 3, "{:?}", out.stage2);
+    assert_eq!(out.status, TickStatus::Solved, "{:?}", out.stage2);
+    assert!(out.stage2.max_slack <= SLACK_TOL);
+    assert!(out.stage2.rollout_violation <= crate::ocp::ROLLOUT_TOL);
+    // With the obstacle on the way, a cut solve keeps its iterate exactly when it
+    // passes the checks of a finished solve; otherwise the tick falls back for the
+    // budget. (A budget of more QPs than the solve needs does not cut it.)
+    let mut fell_back = 0;
+    for calls in 0..8 {
+        let mut c = controller();
+        c.stage1(0, &START, &[]);
+        let out = c.stage2_within(0, &START, &[], Some(&spent_after(calls, 0.1)));
+        let r = out.stage2;
+        if !r.over_budget {
+            assert!(calls > 0);
+            assert_ne!(out.status, TickStatus::Fallback(FallbackReason::OverBudget));
+            continue;
+        }
+        let safe = r.sqp_iterations >= 2
+            && r.max_slack <= SLACK_TOL
+            && r.rollout_violation <= crate::ocp::ROLLOUT_TOL;
+        let want = if safe {
+            TickStatus::Solved
+        } else {
+            fell_back += 1;
+            TickStatus::Fallback(FallbackReason::OverBudget)
+        };
+        assert_eq!(out.status, want, "{calls} QPs: {r:?}");
+    }
+    assert!(fell_back >= 1);
+}
+
+#[test]
+fn a_stage1_cut_with_nothing_usable_still_solves_stage2() {
+    let mut c = controller();
+    let mut x = START;
+    let k = drive(&mut c, &mut x, 3);
+    // Warm ticks run one Stage-1 QP: refused, the shifted previous warm start is used.
+    c.stage1_within(k, &x, &[], Some(&spent_after(0, 0.1)));
+    let out = c.stage2(k, &x, &[]);
+    assert!(out.stage1.over_budget && !out.stage2.over_budget);
+    assert_eq!(
+        out.status,
+        TickStatus::Fallback(FallbackReason::Stage1Failed)
+    );
+    assert!(out.warm_start.is_some());
+}
+
+#[test]
+fn stage1_gets_its_share_of_the_budget() {
+    // 0.3 of a 0.5 s budget is past Stage 1's half but within the whole.
+    let mut c = controller();
+    let out = c.step_within(0, &START, &[], Some(&Deadline::new(0.5, || 0.3)));
+    assert!(out.stage1.over_budget && !out.stage2.over_budget);
+    assert_eq!(
+        out.status,
+        TickStatus::Fallback(FallbackReason::Stage1Failed)
+    );
+}
