@@ -647,15 +647,55 @@ impl Controller {
         }
     }
 
-    /// Control law (19) within U (DMPC: the nominal input itself, saturated).
+    /// Control law (19) within U, held to an arc that keeps clear of the obstacles
+    /// ([`Self::clear_arc`]). DMPC applies the nominal input itself, saturated: its
+    /// plan starts at the measured state, so the path it drives is the nominal's own,
+    /// which the plan's arc check already kept clear.
     pub(crate) fn apply(&self, x: &State, nominal: &State, u_nominal: &Input) -> Input {
         let c = &self.cfg;
         match c.kind {
             ControllerKind::DiDtmpc if x.iter().all(|v| v.is_finite()) => {
-                self.tube.control_in(x, nominal, u_nominal, &self.u_set)
+                self.clear_arc(x, self.tube.control_in(x, nominal, u_nominal, &self.u_set))
             }
             _ => self.u_set.saturate(*u_nominal),
         }
+    }
+
+    /// The input actually applied, checked on the arc it drives from the measured
+    /// state: the period's true path (held input, [`crate::arc::closest`]) must keep
+    /// d_safe + ‖w̄_xy‖ from every obstacle (the disturbance of one period on top). The
+    /// nominal's own arcs keep the tightened radius ([`crate::ocp`]), and the true
+    /// robot is within r_p of them at the samples but may stray further in between
+    /// ([`crate::tube::Tube::r_c`]); where the applied input's arc would cut in, its
+    /// translational part is scaled by ½, ¼, then 0 (turning on the spot), whichever
+    /// first keeps clear. A robot already inside that margin (a late command) must not
+    /// get nearer than it is. Standing where it is keeps a robot as clear as it is now,
+    /// so the last resort always passes.
+    fn clear_arc(&self, x: &State, u: Input) -> Input {
+        let c = &self.cfg;
+        if !x.iter().all(|v| v.is_finite()) || c.obstacles.is_empty() {
+            return u;
+        }
+        let margin = c.d_safe + c.disturbance[0].hypot(c.disturbance[1]);
+        let clear = |u: &Input| {
+            c.obstacles.iter().all(|o| {
+                let now = (x[0] - o.center[0]).hypot(x[1] - o.center[1]);
+                // A robot already inside the margin must not get nearer than it is.
+                let keep = (o.radius + margin).min(now);
+                now - u[0].hypot(u[2]) * c.dt >= keep
+                    || crate::arc::closest(x, u, c.dt, o.center).distance >= keep - 1e-12
+            })
+        };
+        if clear(&u) {
+            return u;
+        }
+        for scale in [0.5, 0.25] {
+            let v = [u[0] * scale, u[1], u[2] * scale];
+            if self.u_set.violation(&v) <= 0.0 && clear(&v) {
+                return v;
+            }
+        }
+        self.u_set.saturate([0.0, u[1], 0.0])
     }
 
     /// The radius [m] of the terminal ball the nominal plan is held to at its goal (γ₀ is

@@ -1,5 +1,6 @@
 //! Unit tests of [`super`]: the time budget of a tick ([`crate::deadline`]) on fake
-//! clocks, so that no outcome depends on the machine's speed.
+//! clocks, so that no outcome depends on the machine's speed; the applied input's arc
+//! (`Controller::clear_arc`).
 
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
@@ -194,4 +195,56 @@ fn stage1_gets_its_share_of_the_budget() {
         out.status,
         TickStatus::Fallback(FallbackReason::Stage1Failed)
     );
+}
+
+/// A robot beside a disc at the origin (radius 0.1 m, d_safe 0.05 m).
+fn guard_controller() -> Controller {
+    let cfg = ControllerConfig::builder()
+        .obstacles(vec![Obstacle {
+            center: [0.0, 0.0],
+            radius: 0.1,
+        }])
+        .d_safe(0.05)
+        .disturbance([1e-3, 1e-3, 5e-4])
+        .workspace([[-1.0, -1.0], [1.0, 1.0]])
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    Controller::new(&cfg, 1, [0.9, 0.9, 0.0]).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The applied input's arc keeps d_safe + ‖w̄_xy‖ (0.1514 m from the centre here): an
+/// input whose straight path passes 0.15 m from the centre is slowed until its path
+/// stops short of the nearest point; one that passes clear is left alone.
+#[test]
+fn an_applied_input_that_would_cut_into_an_obstacle_is_slowed() {
+    let c = guard_controller();
+    let x = [-0.05, 0.15, 0.0];
+    let cut = c.clear_arc(&x, [0.5, 0.3, 0.0]);
+    let reach = |u: &Input| crate::arc::closest(&x, u, 0.2, [0.0, 0.0]).distance;
+    assert!(reach(&[0.5, 0.0, 0.0]) < 0.1514);
+    assert!(cut[0] < 0.5 && cut[0] > 0.0, "{cut:?}");
+    assert_eq!(cut[1], 0.3, "the turn rate is kept");
+    assert!(
+        reach(&cut) >= 0.1 + 0.05 + 1e-3 * 2f64.sqrt(),
+        "{}",
+        reach(&cut)
+    );
+    let clear = [-0.05, 0.2, 0.0];
+    assert_eq!(c.clear_arc(&clear, [0.5, 0.3, 0.0]), [0.5, 0.3, 0.0]);
+    // Already at the margin and heading in: only the turn is left.
+    let stuck = [0.0, 0.1514, -std::f64::consts::FRAC_PI_2];
+    assert_eq!(c.clear_arc(&stuck, [0.5, 1.0, 0.0])[0], 0.0);
+}
+
+/// Inside the margin already (30 mm from the surface, d_safe 50 mm): driving along the
+/// tangent, away from the disc, is left alone; turning in towards it is not.
+#[test]
+fn a_robot_inside_the_margin_may_leave_but_not_come_nearer() {
+    let c = guard_controller();
+    let x = [0.0, -0.13, 0.0];
+    assert_eq!(c.clear_arc(&x, [0.4, 0.0, 0.0]), [0.4, 0.0, 0.0]);
+    let inward = c.clear_arc(&x, [0.4, 6.0, 0.0]);
+    let reach = |u: &Input| crate::arc::closest(&x, u, 0.2, [0.0, 0.0]).distance;
+    assert!(reach(&[0.4, 6.0, 0.0]) < 0.13);
+    assert!(reach(&inward) >= 0.13 - 1e-12, "{inward:?}");
 }

@@ -8,7 +8,8 @@
 //! errors name the scenario key).
 //!
 //! Modules, from the bottom up:
-//! - [`model`]: the kinematics, their discretisation and Jacobians;
+//! - [`model`]: the kinematics, their discretisation and Jacobians; [`arc`]: the path
+//!   between two samples;
 //! - [`tube`]: the ancillary controller K, the invariant set H and the tightened sets
 //!   (the unicycle's; [`tube_omni`] the omnidirectional robot's);
 //! - [`deadline`]: a tick's time budget, on the caller's clock;
@@ -29,9 +30,27 @@
 //!   at least g' ≥ g_min; obstacles and walls are tightened by r_p. The shifted previous
 //!   plans satisfy the rows, which keeps them feasible; a tick that cannot keep them falls
 //!   back to the shifted plan. This holds at the ticks.
-//! - **Between samples** the arc a robot drives in a period is not constrained: it can
-//!   come a few millimetres nearer an obstacle than either sample. The fleet tools
-//!   measure it (`tubefleet_agent::metrics::arcs`); no constraint here bounds it yet.
+//! - **Between samples, obstacles** ([`arc`]): with the input held, a robot drives a
+//!   circular arc each period, which can come nearer an obstacle than either sample
+//!   (by the chord's depth, up to 7 mm on paper-sim, or the sagitta of a turn away).
+//!   Two checks close that: (i) every accepted plan's nominal keeps the tightened
+//!   radius on the whole arc of every period, not only at the samples (the exact
+//!   rollout check of [`ocp`]; a plan that cuts in fails it like any violation, and
+//!   the first period's arc has a linearised row in the QP);
+//!   (ii) DI-DTMPC's input actually applied (nominal plus feedback) is checked on the
+//!   arc it drives from the measured state, against d_safe plus one period's
+//!   disturbance, and slowed (½, ¼, 0 of its translation, the turn kept) until it keeps
+//!   clear (`Controller::clear_arc`). DMPC applies its nominal input from the measured
+//!   state, so (i) is its check (within its own margin, ‖w̄_xy‖ + `ROLLOUT_TOL`, less
+//!   what its relaxation takes).
+//!   (ii) is needed because the true robot, within r_p of the nominal at the samples,
+//!   strays up to r_c > r_p from it in between (17.5 against 13.3 mm on paper-sim,
+//!   [`tube::Tube::r_c`]); (i) is what makes (ii) rare. Standing still keeps a robot
+//!   as clear as it is, so (ii) can always be met from a clear sample.
+//! - **Between samples, robot pairs** are not constrained beyond the samples: each
+//!   pair's separation rows keep g' + 2 r_p at the samples, g' − g_min ≈ 19 mm of which
+//!   is what covers the relative motion in between (measured by the fleet tools'
+//!   continuous check, `tubefleet_agent::metrics::arcs`; not a proof).
 //! - **Omnidirectional robots** (`model = "omni3"`, [`model::Omni3`]): the same problems
 //!   with three input columns and the wheel-speed rows; the tube ([`tube_omni`]) is exact
 //!   for the discrete model and holds for every nominal input. The liveness rules were
@@ -45,6 +64,7 @@
 //!   table`) lists where they do not.
 #![warn(missing_docs)]
 
+pub mod arc;
 pub mod config;
 pub mod connectivity;
 pub mod controller;

@@ -13,8 +13,9 @@
 //!   [`LOCAL_SLOTS`] nearest local constraints at the iterate — an obstacle as the
 //!   tangent half-plane of its (inflated) disc (conservative: the disc is convex), or a
 //!   side of the workspace box — together with the neighbour half-planes (see
-//!   [`NB_SLOTS`]); the nearest faces of the consistency box (18d) (Stage 2,
-//!   [`CONS_SLOTS`]);
+//!   [`NB_SLOTS`]); at step 1, an obstacle's disc on the arc of the first period
+//!   where that arc comes nearer than its samples ([`Ocp::arc_row`]); the nearest faces
+//!   of the consistency box (18d) (Stage 2, [`CONS_SLOTS`]);
 //! - second-order cones: the position half of (18a), ‖p₀ − p[k]‖ ≤ r_p (Stage 2), and the
 //!   terminal ball (18e) ‖p_N − p_g‖ ≤ γ_k + s_term.
 //!
@@ -34,6 +35,7 @@
 // Index loops mirror the row/column algebra of the transcription.
 #![allow(clippy::needless_range_loop)]
 
+use crate::arc;
 use crate::model::{nearest_angle, Input, Integrator, Mat3, RobotModel, State};
 use crate::qp::{Cones, QpStatus, SparseQp};
 
@@ -70,6 +72,9 @@ pub const LOCAL_SLOTS: usize = 3;
 /// share the pool with the local constraints: the step's rows are the
 /// `LOCAL_SLOTS + NB_SLOTS` constraints of smallest margin at the iterate.
 pub const NB_SLOTS: usize = 2;
+/// Arcs whose lower bound ([`arc::lower_bound`]) is this far outside an obstacle disc
+/// get no row of their own [m]: they are not among a step's nearest constraints.
+pub const ARC_NEAR: f64 = 0.1;
 /// Rows per step for the consistency box (18d): the `CONS_SLOTS` of its six faces with
 /// the smallest margin at the iterate (the box is soft; the exact box is checked on the
 /// result and reported in `max_soft_slack`).
@@ -200,6 +205,27 @@ pub struct SqpOut {
     pub failed: bool,
 }
 
+/// One local safety row of step κ: cpᵀp_κ + cxᵀx_{κ−1} + cuᵀu_{κ−1} ≤ rhs (cx, cu zero
+/// for a row on p_κ alone; the arc rows of [`Ocp::arc_row`] use them).
+#[derive(Debug, Clone, Copy)]
+struct LocalRow {
+    cp: [f64; 2],
+    cx: [f64; 3],
+    cu: [f64; 3],
+    rhs: f64,
+}
+
+impl LocalRow {
+    fn on_point(n: [f64; 2], rhs: f64) -> Self {
+        Self {
+            cp: n,
+            cx: [0.0; 3],
+            cu: [0.0; 3],
+            rhs,
+        }
+    }
+}
+
 /// A saved SQP iterate ([`Ocp::snapshot`]).
 #[derive(Debug, Clone)]
 pub struct Iterate {
@@ -216,8 +242,8 @@ pub struct Ocp {
     /// Inputs at the start of an SQP run, and of the last full step (line search).
     us_start: Vec<Input>,
     us_step: Vec<Input>,
-    /// Scratch: the local constraints of one step (margin, normal, rhs).
-    local: Vec<(f64, [f64; 2], f64)>,
+    /// Scratch: the local constraints of one step, with their margin at the iterate.
+    local: Vec<(f64, LocalRow)>,
     /// Current iterate: N + 1 states.
     xs: Vec<State>,
     /// Current iterate: N inputs.
@@ -258,7 +284,7 @@ impl Ocp {
                 SparseQp::new(nvar, cones)
             },
             lin: vec![([0.0; 3], [[0.0; 3]; 3], [[0.0; 3]; 3]); n],
-            local: Vec::with_capacity(spec.obstacles.len() + 4),
+            local: Vec::with_capacity(2 * spec.obstacles.len() + 4),
             us_start: vec![[0.0; 3]; n],
             us_step: vec![[0.0; 3]; n],
             xs: vec![[0.0; 3]; n + 1],
@@ -527,6 +553,12 @@ impl Ocp {
             row += 1;
         }
         let first = usize::from(fixed);
+        // Arc rows (Ocp::arc_row) for the first period only: it is the one the robot
+        // drives before it plans again, and the one a start inside or beside a margin
+        // cannot leave without them. Later periods' arcs are checked on the rollout and
+        // are the first period of a later tick; rows for all of them crowd the step's
+        // slots (paper-sim seeds 1-20: mean travel 5.36 s with the first, 5.60 s with all).
+        let arc_rows = !sp.obstacles.is_empty();
         for k in first..=n {
             let x = xc(k);
             let p = [self.xs[k][0], self.xs[k][1]];
@@ -543,15 +575,21 @@ impl Ocp {
                     [1.0, 0.0]
                 };
                 let rhs = -(nrm[0] * c[0] + nrm[1] * c[1] + r_eff);
-                self.local.push((dist - r_eff, [-nrm[0], -nrm[1]], rhs));
+                self.local
+                    .push((dist - r_eff, LocalRow::on_point([-nrm[0], -nrm[1]], rhs)));
+                if k == 1 && arc_rows {
+                    if let Some(row) = Self::arc_row(sp, &self.xs, &self.us, k - 1, c, r_eff) {
+                        self.local.push(row);
+                    }
+                }
             }
             for c in 0..2 {
                 let mut e = [0.0; 2];
                 e[c] = 1.0;
                 let [lo, hi] = Self::workspace_bounds(sp, d, c);
-                self.local.push((hi - p[c], e, hi));
+                self.local.push((hi - p[c], LocalRow::on_point(e, hi)));
                 e[c] = -1.0;
-                self.local.push((p[c] - lo, e, -lo));
+                self.local.push((p[c] - lo, LocalRow::on_point(e, -lo)));
             }
             for slot in 0..sp.neighbour_rows {
                 if let Some(nb) = d
@@ -561,7 +599,7 @@ impl Ocp {
                     .flatten()
                 {
                     let margin = nb.rhs - nb.n[0] * p[0] - nb.n[1] * p[1];
-                    self.local.push((margin, nb.n, nb.rhs));
+                    self.local.push((margin, LocalRow::on_point(nb.n, nb.rhs)));
                 }
             }
             if self.local.len() > nslots {
@@ -569,18 +607,23 @@ impl Ocp {
                     .select_nth_unstable_by(nslots - 1, |a, b| a.0.total_cmp(&b.0));
             }
             for i in 0..nslots {
-                match self.local.get(i) {
-                    Some(&(_, nrm, rhs)) => {
-                        a.a(row, x, nrm[0]);
-                        a.a(row, x + 1, nrm[1]);
-                        a.b[row] = rhs - LIN_BUFFER;
+                let (lr, rhs) = match self.local.get(i) {
+                    Some(&(_, lr)) => (lr, lr.rhs - LIN_BUFFER),
+                    None => (LocalRow::on_point([1.0, 0.0], 0.0), inactive_b),
+                };
+                // Pattern fixed: with obstacles, every slot of step 1 also touches x₀
+                // and u₀ (the arc rows' columns; zero in other rows).
+                if k == 1 && arc_rows {
+                    for c in 0..3 {
+                        a.a(row, xc(k - 1) + c, lr.cx[c]);
                     }
-                    None => {
-                        a.a(row, x, 1.0);
-                        a.a(row, x + 1, 0.0);
-                        a.b[row] = inactive_b;
+                    for c in 0..nu {
+                        a.a(row, uc(k - 1) + c, lr.cu[c]);
                     }
                 }
+                a.a(row, x, lr.cp[0]);
+                a.a(row, x + 1, lr.cp[1]);
+                a.b[row] = rhs;
                 a.a(row, s_safe, -1.0);
                 row += 1;
             }
@@ -725,6 +768,50 @@ impl Ocp {
         }
     }
 
+    /// The arc of period `j` (from `xs[j]` under `us[j]`) against an obstacle disc
+    /// (centre `c`, radius `r`) where it comes nearer than both its samples, at the
+    /// fraction f of the period: the row n̂ᵀ(p(f) − c) ≥ r with p(f) linearised in
+    /// (x_j, u_j) through the model's Jacobians over f·dt, n̂ the direction from c to
+    /// the iterate's nearest point (f held: at the nearest point the distance's
+    /// derivative in f is 0). A row of step j + 1; None where the samples are the
+    /// nearest points (their own rows hold them) or the arc is far from the disc.
+    fn arc_row(
+        sp: &OcpSpec,
+        xs: &[State],
+        us: &[Input],
+        j: usize,
+        c: [f64; 2],
+        r: f64,
+    ) -> Option<(f64, LocalRow)> {
+        let (pa, pb) = (xs[j], xs[j + 1]);
+        let da = (pa[0] - c[0]).hypot(pa[1] - c[1]);
+        let db = (pb[0] - c[0]).hypot(pb[1] - c[1]);
+        let len = us[j][0].hypot(us[j][2]) * sp.dt;
+        if arc::lower_bound(da, db, len) > r + ARC_NEAR {
+            return None;
+        }
+        let near = arc::closest(&pa, &us[j], sp.dt, c);
+        let f = near.fraction;
+        if !(1e-3..=1.0 - 1e-3).contains(&f) || near.distance >= da.min(db) - 1e-9 {
+            return None;
+        }
+        let (x_f, am, bm) = sp.model.discretise(&pa, &us[j], f * sp.dt, sp.integrator);
+        let (nx, ny) = (x_f[0] - c[0], x_f[1] - c[1]);
+        let nd = nx.hypot(ny);
+        if nd < 1e-9 {
+            return None;
+        }
+        let n = [nx / nd, ny / nd];
+        // −n̂ᵀ(A δx + B δu) ≤ n̂ᵀ(p̄(f) − c) − r.
+        let mut row = LocalRow::on_point([0.0; 2], nd - r);
+        for col in 0..3 {
+            row.cx[col] = -(n[0] * am[0][col] + n[1] * am[1][col]);
+            row.cu[col] = -(n[0] * bm[0][col] + n[1] * bm[1][col]);
+            row.rhs += row.cx[col] * pa[col] + row.cu[col] * us[j][col];
+        }
+        Some((nd - r, row))
+    }
+
     /// The tightened workspace interval of coordinate `c` in this solve, widened to
     /// the anchor (plus [`RELAX_GAP`]) when the anchor is outside it; see
     /// [`Ocp::obstacle_radius`].
@@ -754,6 +841,11 @@ impl Ocp {
 
     /// Largest violation of the exact safety constraints (obstacle discs, workspace,
     /// neighbour half-planes) on the current iterate, κ ≥ 1 (κ = 0 too for Stage 2).
+    /// Obstacle discs are checked on the whole arc of each period, not only at the
+    /// samples ([`crate::arc::closest`]): the QP's rows hold at the samples, and a plan
+    /// whose path between two of them cuts into a disc (by up to the chord's depth when
+    /// it drives past, the sagitta when it turns away) fails the check like any other
+    /// violation (another SQP iteration, the line search, or the fallback).
     pub fn rollout_violation(&self, d: &OcpData<'_>) -> f64 {
         self.violation_and_step(d).0
     }
@@ -770,7 +862,18 @@ impl Ocp {
             }
             for &(c, r) in sp.obstacles.iter().chain(d.discs) {
                 let r = Self::obstacle_radius(sp, d, c, r);
-                v = v.max(r - (p[0] - c[0]).hypot(p[1] - c[1]));
+                let db = (p[0] - c[0]).hypot(p[1] - c[1]);
+                v = v.max(r - db);
+                if k >= 1 {
+                    // The arc driven from the previous sample: it may come nearer than
+                    // either sample (crate::arc).
+                    let (pa, u) = (self.xs[k - 1], self.us[k - 1]);
+                    let da = (pa[0] - c[0]).hypot(pa[1] - c[1]);
+                    let len = u[0].hypot(u[2]) * sp.dt;
+                    if arc::lower_bound(da, db, len) < r {
+                        v = v.max(r - arc::closest(&pa, &u, sp.dt, c).distance);
+                    }
+                }
             }
             for c in 0..2 {
                 let [lo, hi] = Self::workspace_bounds(sp, d, c);

@@ -89,3 +89,26 @@ fn relaxation_only_makes_up_what_the_start_cannot() {
     let [_, hi] = Ocp::workspace_bounds(&s1, &data([1.01, 0.0, 0.0]), 0);
     assert!((hi - (1.01 + RELAX_GAP)).abs() < 1e-12, "{hi}");
 }
+
+/// Two samples outside a disc with the straight path between them through it: the
+/// samples alone pass, the arc check does not; the same samples reached on an arc that
+/// bows round the disc pass.
+#[test]
+fn a_path_through_an_obstacle_between_two_clear_samples_is_a_violation() {
+    let mut ocp = Ocp::new(spec(Kind::Dmpc, 0.0));
+    // Disc of radius 0.3 at the origin; 0.2 m in a period at 1 m/s along y = 0.299:
+    // both samples are 0.315 from the centre, the middle of the path 0.299.
+    let d = data([0.0, 0.9, 0.0]);
+    let (a, b): (State, State) = ([-0.1, 0.299, 0.0], [0.1, 0.299, 0.0]);
+    assert!(a[0].hypot(a[1]) > 0.3 && b[0].hypot(b[1]) > 0.3);
+    ocp.xs = vec![[0.0, 0.9, 0.0], a, b];
+    ocp.us = vec![[0.0; 3], [1.0, 0.0, 0.0]];
+    let v = ocp.rollout_violation(&d);
+    assert!(
+        (v - (0.001 + ROLLOUT_TOL)).abs() < 1e-9,
+        "nearest at 0.299: {v}"
+    );
+    // Far from the disc: nothing.
+    ocp.xs = vec![[0.0, 0.9, 0.0], [-0.05, 0.6, 0.0], [0.05, 0.6, 0.0]];
+    assert_eq!(ocp.rollout_violation(&d), 0.0);
+}

@@ -83,6 +83,11 @@ pub struct Tube {
     pub h_body: [f64; 3],
     /// World-frame position radius r_p = ‖(H_x, H_y)‖ [m].
     pub r_p: f64,
+    /// World-frame position radius *between* samples, r_c ≥ r_p [m]: the largest
+    /// ‖p(t) − p̄(t)‖ over one period for an error that starts in the set (18a) allows
+    /// (see `Tube::between_samples`). It is why the applied input is checked on its own
+    /// arc (`Controller::clear_arc`) rather than trusting the nominal's.
+    pub r_c: f64,
     /// Heading half-width h_θ [rad].
     pub h_theta: f64,
     /// ΔU = (Δv, Δω): the largest |K e| over the tube (omni robot: Δv bounds the
@@ -119,6 +124,7 @@ impl Tube {
             h_modal: [0.0; 3],
             h_body: [0.0; 3],
             r_p: 0.0,
+            r_c: 0.0,
             h_theta: 0.0,
             du: [0.0; 2],
             omni: None,
@@ -251,7 +257,7 @@ impl Tube {
         let h_body = abs_mul(&v, &h_modal);
         let r_p = h_body[0].hypot(h_body[1]);
         let h_theta = h_body[2];
-        Ok(Self {
+        let mut tube = Self {
             k_x,
             k_y,
             k_theta,
@@ -262,10 +268,54 @@ impl Tube {
             h_modal,
             h_body,
             r_p,
+            r_c: r_p,
             h_theta,
             du: [k_x * r_p, k_y * v_design * r_p + k_theta * h_theta],
             omni: None,
-        })
+        };
+        tube.r_c = tube.between_samples(wxy, dt, integrator, v_range);
+        Ok(tube)
+    }
+
+    /// The unicycle's position error between two samples, r_c: the largest
+    /// ‖p(t) − p̄(t)‖ + (t/dt)‖w̄_xy‖ over t ∈ (0, dt) for a period that starts with the
+    /// error Stage 2 allows, (18a): ‖e_p‖ ≤ r_p, |e_θ| ≤ h_θ (the boundary of that set,
+    /// 32 directions × e_θ ∈ {−h_θ, 0, h_θ}), nominal inputs on a grid of
+    /// v̄ ∈ [0, v_max], |ω̄| ≤ ω_c, true and nominal robots driven by the nonlinear model
+    /// under the held inputs (the true one by ū + K e); at least r_p. The disturbance of
+    /// a period enters linearly in t, as the fleet tools' continuous check spreads it.
+    ///
+    /// Why it exceeds r_p: Stage 2 re-anchors into the disc-and-interval set that
+    /// bounds H, not into H itself; from that set's heading extremes the true robot drifts sideways at v̄ sin e_θ
+    /// for part of the period before K turns it back, so mid-period the error grows
+    /// past r_p (17.5 mm against r_p = 13.3 mm for the paper's figures) and is back
+    /// within r_p at the next sample.
+    fn between_samples(&self, wxy: f64, dt: f64, integrator: Integrator, v_range: [f64; 2]) -> f64 {
+        let (na, nv, nw, nt) = (32, 6, 8, 20);
+        let mut worst = self.r_p;
+        for ia in 0..na {
+            let a = std::f64::consts::TAU * ia as f64 / na as f64;
+            for sign in [-1.0, 0.0, 1.0] {
+                // Nominal at the origin heading 0: body and world frames agree.
+                let x = [self.r_p * a.cos(), self.r_p * a.sin(), sign * self.h_theta];
+                let du = self.feedback(&x, &[0.0; 3]);
+                for iv in 0..=nv {
+                    let v = v_range[1] * iv as f64 / nv as f64;
+                    for iw in 0..=nw {
+                        let w = -self.omega_cert + 2.0 * self.omega_cert * iw as f64 / nw as f64;
+                        let u = [v + du[0], w + du[1]];
+                        for it in 1..nt {
+                            let h = dt * it as f64 / nt as f64;
+                            let p = crate::model::step(&x, &u, h, integrator);
+                            let q = crate::model::step(&[0.0; 3], &[v, w], h, integrator);
+                            let d = (p[0] - q[0]).hypot(p[1] - q[1]) + wxy * it as f64 / nt as f64;
+                            worst = worst.max(d);
+                        }
+                    }
+                }
+            }
+        }
+        worst
     }
 
     /// The body-frame error e of true state `x` relative to nominal `nominal`.
@@ -414,6 +464,36 @@ mod tests {
     fn paper_tube() -> Tube {
         Tube::design([1e-3, 1e-3, 5e-4], 0.2, 0.5, Integrator::Rk4)
             .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn the_radius_between_samples_covers_the_true_arc() {
+        let t = paper_tube();
+        assert!(t.r_c >= t.r_p && t.r_c < 1.5 * t.r_p, "{} {}", t.r_c, t.r_p);
+        // Random errors in the set (18a) allows, nominal inputs in the certified
+        // region: the true robot's arc (held input ū + K e, RK4) stays within r_c of the
+        // nominal's at every point of the period, and r_p alone is not enough.
+        let mut rng = Lcg(3);
+        let mut beyond_rp = 0.0f64;
+        for _ in 0..4000 {
+            let (a, r) = (
+                std::f64::consts::PI * rng.unit(),
+                t.r_p * rng.unit().abs().sqrt(),
+            );
+            let e = [r * a.cos(), r * a.sin(), t.h_theta * rng.unit()];
+            let v = 0.5 * (0.5 + 0.5 * rng.unit());
+            let w = t.omega_cert * rng.unit();
+            let du = t.feedback(&e, &[0.0; 3]);
+            for i in 1..40 {
+                let h = 0.2 * i as f64 / 40.0;
+                let p = step(&e, &[v + du[0], w + du[1]], h, Integrator::Rk4);
+                let q = step(&[0.0; 3], &[v, w], h, Integrator::Rk4);
+                let d = (p[0] - q[0]).hypot(p[1] - q[1]);
+                assert!(d <= t.r_c + 1e-9, "{d} > r_c {}", t.r_c);
+                beyond_rp = beyond_rp.max(d - t.r_p);
+            }
+        }
+        assert!(beyond_rp > 0.0, "no arc left r_p: r_c would not be needed");
     }
 
     #[test]

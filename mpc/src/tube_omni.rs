@@ -193,6 +193,9 @@ impl Tube {
             h_modal: [r_p, r_p, h_theta],
             h_body: [r_p, r_p, h_theta],
             r_p,
+            // The omni robot's world-frame error is (1 − k_p t) e_k + t w over the
+            // period: within r_p throughout (module docs).
+            r_c: r_p,
             h_theta,
             du: [dv, dw],
             omni: Some(law),
