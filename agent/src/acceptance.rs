@@ -421,3 +421,19 @@ pub fn table_one(s: &Scenario) -> Result<String, TableError> {
     }
     Ok(o)
 }
+
+/// The single-stage DMPC baseline of a case-study-2 file (Tables II and III,
+/// `crate::report::paper_cost_rows` recognises it): the same scenario, seed and
+/// duration with `controller = "dmpc"`, in lock step without loss, evaluated as the run
+/// is (J_i per robot, mean solve time, arrival, connectivity, violations).
+///
+/// # Errors
+/// [`TableError`] when the controller cannot be built.
+pub fn dmpc_baseline(s: &Scenario) -> Result<Metrics, TableError> {
+    let v = Scenario {
+        controller: crate::scenario::ControllerKind::Dmpc,
+        ..s.clone()
+    };
+    let res = sim::run(&v, SimOptions::default())?;
+    Ok(evaluate(&v, &res.records, &res.final_states))
+}

@@ -11,8 +11,11 @@
 //!
 //! For the omnidirectional files of case study 2 (`paper-omni-connectivity-xi1.5`,
 //! `-xi2.0`: Table II; `paper-omni-collision`: Table III; recognised by name, model
-//! omni3, DI-DTMPC and robot ids 1–3 / 1–4) the table adds the paper's rows beside this
-//! run's: each robot's cost J_i (here Σ over the run's ticks of ‖x − x_g‖²_Q + ‖u‖²_R on the
+//! omni3, DI-DTMPC and robot ids 1–3 / 1–4) the table adds the paper's rows beside
+//! tubefleet's, each row labelled `paper` or `tubefleet`: this run's, and with `fleet sim`
+//! the same file under the single-stage DMPC baseline ("on the same omni model"; the
+//! paper's PDMPC [9] is quoted, not rebuilt: the paper does not describe it enough to).
+//! Each row gives each robot's cost J_i (here Σ over the run's ticks of ‖x − x_g‖²_Q + ‖u‖²_R on the
 //! true states and applied inputs, `summary.json`'s `cost`) and the mean solve time of one
 //! input step (Stage 1 + Stage 2 of a robot-tick). The paper does not say over which
 //! horizon or with which goals its J_i is summed, and its poses are those of its reference
@@ -81,14 +84,32 @@ pub fn paper_cost_rows(s: &Scenario) -> Option<(&'static str, &'static [PaperCos
     }
 }
 
-/// The cost table of a case-study-2 file: the paper's rows, then this run's.
-fn cost_table(o: &mut String, summary: &Summary, metrics: &Metrics) {
+/// A row of tubefleet's own beside the run in a Table II/III: the same file run with
+/// another controller (`fleet sim` adds the single-stage DMPC baseline, see
+/// [`crate::acceptance::dmpc_baseline`]).
+#[derive(Debug, Clone, Copy)]
+pub struct BaselineRow<'a> {
+    /// Controller name in the table, e.g. `"DMPC"`.
+    pub method: &'a str,
+    /// Its figures on the same scenario and seed.
+    pub metrics: &'a Metrics,
+}
+
+/// The cost table of a case-study-2 file: the paper's rows, then tubefleet's (this run,
+/// then `baselines`), then for each baseline one line with its outcome (arrival,
+/// connectivity, violations), since only the run's own outcome has the lines below.
+fn cost_table(o: &mut String, summary: &Summary, metrics: &Metrics, baselines: &[BaselineRow<'_>]) {
     let Some((title, rows)) = paper_cost_rows(&summary.config) else {
         return;
     };
     let _ = writeln!(
         o,
-        "{title}: cost J_i per robot and mean solve time per input step [s], the paper beside this run"
+        "{title}: cost J_i per robot and mean solve time per input step [s]"
+    );
+    let _ = writeln!(
+        o,
+        "rows \"paper\": the paper's figures (MATLAB + IPOPT, its own poses); rows \"tubefleet\": this implementation on this file, seed {}",
+        summary.seed
     );
     let mut head = format!("{:<24}", "method");
     for r in &summary.robots {
@@ -105,15 +126,60 @@ fn cost_table(o: &mut String, summary: &Summary, metrics: &Metrics) {
         let t = time.map_or_else(|| "-".into(), |t| format!("{t:.3}"));
         let _ = writeln!(o, " {t:>9}");
     }
-    let _ = write!(o, "{:<24}", "DI-DTMPC, this run");
-    for r in &summary.robots {
-        let _ = write!(o, " {:>9.1}", r.cost);
+    let ours = std::iter::once((controller_label(summary.controller), metrics))
+        .chain(baselines.iter().map(|b| (b.method, b.metrics)));
+    for (method, m) in ours {
+        let _ = write!(o, "{:<24}", format!("{method}, tubefleet"));
+        for r in &m.robots {
+            let _ = write!(o, " {:>9.1}", r.cost);
+        }
+        let t = m
+            .mean_solve_ms
+            .map_or_else(|| "-".into(), |t| format!("{:.4}", t / 1e3));
+        let _ = writeln!(o, " {t:>9}");
     }
-    let t = metrics
-        .mean_solve_ms
-        .map_or_else(|| "-".into(), |t| format!("{:.4}", t / 1e3));
-    let _ = writeln!(o, " {t:>9}");
+    let s = &summary.config;
+    for b in baselines {
+        let m = b.metrics;
+        let n = m.robots.len();
+        let arrived = m.robots.iter().filter(|r| r.reached).count();
+        let mean = m
+            .mean_travel_time
+            .map_or_else(String::new, |t| format!(", mean travel {t:.2} s"));
+        let _ = write!(
+            o,
+            "{}, tubefleet: {arrived} of {n} robots arrived{mean}",
+            b.method
+        );
+        if let (Some(c), Some(d)) = (&s.connectivity, m.max_connectivity_distance) {
+            let ok = if d <= c.max_distance + 1e-9 {
+                "ok"
+            } else {
+                "VIOLATED"
+            };
+            let _ = write!(
+                o,
+                "; max connected distance {d:.4} m (max_distance {} m) {ok}",
+                c.max_distance
+            );
+        }
+        let v = m.violations(s);
+        let v = if v.is_empty() {
+            "no violation".to_string()
+        } else {
+            v.join("; ")
+        };
+        let _ = writeln!(o, "; {v}");
+    }
     let _ = writeln!(o);
+}
+
+/// The name of a controller in the tables.
+fn controller_label(k: ControllerKind) -> &'static str {
+    match k {
+        ControllerKind::DiDtmpc => "DI-DTMPC",
+        ControllerKind::Dmpc => "DMPC",
+    }
 }
 
 /// The name a controller has in scenario files.
@@ -179,6 +245,16 @@ pub fn verdict(summary: &Summary) -> String {
 
 /// The whole end-of-run report (several lines, ends with the verdict line).
 pub fn table(summary: &Summary, metrics: &Metrics) -> String {
+    table_with_baselines(summary, metrics, &[])
+}
+
+/// [`table`] with tubefleet's rows of other controllers on the same scenario in the
+/// Table II/III of a case-study-2 file (nothing else changes; the verdict is the run's).
+pub fn table_with_baselines(
+    summary: &Summary,
+    metrics: &Metrics,
+    baselines: &[BaselineRow<'_>],
+) -> String {
     let s = &summary.config;
     let paper = paper_column(s);
     let mut o = String::new();
@@ -227,7 +303,7 @@ pub fn table(summary: &Summary, metrics: &Metrics) -> String {
     }
     let _ = writeln!(o);
     let _ = writeln!(o);
-    cost_table(&mut o, summary, metrics);
+    cost_table(&mut o, summary, metrics, baselines);
     let f = &summary.fleet;
     let ok = |good: bool| if good { "ok" } else { "VIOLATED" };
     let pair = f.closest_pair.as_ref().map_or(String::new(), |c| {

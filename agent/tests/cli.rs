@@ -193,3 +193,68 @@ fn bench_prints_median_p99_max_of_both_stages() {
     assert!(!o.status.success());
     assert!(text(&o.stderr).contains("ticks"));
 }
+
+/// Tables II and III: `fleet sim` on each case-study-2 file prints the paper's rows and
+/// tubefleet's, labelled as such: this run (DI-DTMPC) and the same file under the
+/// single-stage DMPC baseline, a cost per robot and a mean solve time each. In the DMPC
+/// run every robot arrives with no violation and the connectivity pairs stay within ξ.
+#[test]
+fn sim_on_the_omni_files_prints_tables_two_and_three_with_the_dmpc_row() {
+    for (name, title, robots, xi) in [
+        (
+            "paper-omni-connectivity-xi1.5",
+            "Table II (connectivity, xi = 1.5 m)",
+            3,
+            Some(1.5),
+        ),
+        (
+            "paper-omni-connectivity-xi2.0",
+            "Table II (connectivity, xi = 2.0 m)",
+            3,
+            Some(2.0),
+        ),
+        ("paper-omni-collision", "Table III (collision)", 4, None),
+    ] {
+        let dir = scratch(&format!("cli-{name}"));
+        let out = dir.join("out");
+        let o = sim(Path::new(&format!("deploy/scenarios/{name}.toml")), &out);
+        assert!(o.status.success(), "{name}: stderr: {}", text(&o.stderr));
+        let stdout = text(&o.stdout);
+        for s in [title, "PDMPC [9]", "DI-DTMPC, paper", "rows \"tubefleet\""] {
+            assert!(stdout.contains(s), "{name}: {s} missing in\n{stdout}");
+        }
+        // tubefleet's rows: a finite, positive cost per robot, then the solve time.
+        for method in ["DI-DTMPC", "DMPC"] {
+            let row = stdout
+                .lines()
+                .find(|l| l.starts_with(&format!("{method}, tubefleet ")))
+                .unwrap_or_else(|| panic!("{name}: no {method} row in\n{stdout}"));
+            let cells: Vec<f64> = row
+                .split_whitespace()
+                .skip(2)
+                .map(|c| c.parse().unwrap())
+                .collect();
+            assert_eq!(cells.len(), robots + 1, "{name}: {row}");
+            assert!(cells.iter().all(|c| c.is_finite() && *c > 0.0), "{row}");
+        }
+        let dmpc = stdout
+            .lines()
+            .find(|l| l.starts_with("DMPC, tubefleet: "))
+            .unwrap_or_else(|| panic!("{name}: no DMPC outcome in\n{stdout}"));
+        assert!(
+            dmpc.contains(&format!("{robots} of {robots} robots arrived"))
+                && dmpc.ends_with("; no violation"),
+            "{name}: {dmpc}"
+        );
+        if let Some(xi) = xi {
+            let d: f64 = dmpc
+                .split("max connected distance ")
+                .nth(1)
+                .and_then(|r| r.split(' ').next())
+                .and_then(|d| d.parse().ok())
+                .unwrap_or_else(|| panic!("{name}: no connected distance in {dmpc}"));
+            assert!(d <= xi, "{name}: DMPC pair {d} m apart > xi {xi}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -143,3 +143,36 @@ fn omni_collision_scenario_arrives_over_a_lossy_exchange() {
     let v = m.violations(&s);
     assert!(v.is_empty(), "violations: {v:?}");
 }
+
+/// Over a lossy exchange (a fifth of the plans lost) the connectivity pairs still stay
+/// within ξ, on every seed tried: a robot solves its cones only against its partner's
+/// plan of the previous tick, and holds its course when that plan is late
+/// (`tubefleet_mpc::connectivity`). Solving against the late partner's older plan
+/// instead let the ξ = 1.5 m chain come 1.515 m apart (seed 6).
+#[test]
+fn omni_connectivity_pairs_stay_within_xi_over_a_lossy_exchange() {
+    for (name, xi) in [
+        ("paper-omni-connectivity-xi1.5", 1.5),
+        ("paper-omni-connectivity-xi2.0", 2.0),
+    ] {
+        for seed in [1, 2, 6, 7] {
+            let mut s = scenario(name);
+            s.seed = seed;
+            let opts = SimOptions {
+                plan_loss: 0.2,
+                ..SimOptions::default()
+            };
+            let r = sim::run(&s, opts).unwrap_or_else(|e| panic!("{e}"));
+            let m = evaluate(&s, &r.records, &r.final_states);
+            assert!(
+                m.all_reached(),
+                "{name}, seed {seed}: not every robot arrived: {:?}",
+                m.robots
+            );
+            let v = m.violations(&s);
+            assert!(v.is_empty(), "{name}, seed {seed}: violations: {v:?}");
+            let d = m.max_connectivity_distance.unwrap_or(f64::INFINITY);
+            assert!(d <= xi, "{name}, seed {seed}: a pair came {d} m apart");
+        }
+    }
+}

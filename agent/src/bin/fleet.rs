@@ -4,7 +4,8 @@
 //!   fleet lock-step in this process (deterministic for a seed), writes `trace.csv`,
 //!   `summary.json`, the SVG plots and `run.mcap` (Foxglove; see `docs/outputs.md`) into
 //!   DIR, and prints a table like the paper's Table I with the safety figures and a
-//!   verdict line. Exit status 0 when the run completed (whatever the verdict), 3 with
+//!   verdict line; on the paper's case-study-2 files also its Table II or III, with the
+//!   same file rerun under the DMPC baseline as a row of its own. Exit status 0 when the run completed (whatever the verdict), 3 with
 //!   `--strict` when the verdict is FAIL, 1 on any error (bad scenario, unwritable DIR),
 //!   with the message on stderr.
 //! - `fleet bench [SCENARIO] [--ticks T] [--robots N]`: per-robot per-tick solve time of
@@ -263,7 +264,24 @@ fn sim_cmd(
             "some ticks fell back to the shifted previous plan (see summary.json, fallbacks)"
         );
     }
-    println!("{}", report::table(&written.summary, &written.metrics));
+    // Tables II and III: the same file under the DMPC baseline beside this run.
+    let dmpc = if report::paper_cost_rows(&s).is_some() && opts.plan_loss == 0.0 {
+        eprintln!("fleet sim: the same scenario with the DMPC baseline (Table II/III) ...");
+        Some(acceptance::dmpc_baseline(&s)?)
+    } else {
+        None
+    };
+    let baselines: Vec<report::BaselineRow<'_>> = dmpc
+        .iter()
+        .map(|m| report::BaselineRow {
+            method: "DMPC",
+            metrics: m,
+        })
+        .collect();
+    println!(
+        "{}",
+        report::table_with_baselines(&written.summary, &written.metrics, &baselines)
+    );
     if report::paper_column(&s).is_some() && opts.plan_loss == 0.0 {
         println!("{}", acceptance::table_one(&s)?);
     }
