@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Makes a fleet's TLS material with openssl: a fleet CA, one certificate per robot
 # (CN robot-<id>, used by that robot's agent and gateway), operator certificates
-# (CN operator-<name>, may send goals) and observer certificates (CN observer-<name>,
-# may only listen), and the matching Zenoh configuration with mutual TLS and access
-# control (peer-mtls.json5 filled in for exactly these names).
+# (CN operator-<name>, may send goals and the fleet e-stop) and observer certificates
+# (CN observer-<name>, may only listen), and the matching Zenoh configuration with
+# mutual TLS and access control (peer-mtls.json5 filled in for exactly these names).
 #
 #   deploy/zenoh/make-certs.sh OUT_DIR ROBOT_ID... [--operator NAME]... [--observer NAME]...
 #                              [--interface IFACE] [--days N]

@@ -15,6 +15,8 @@
 //!   random packet loss with `nft`, processes inside them that are stopped on drop, and
 //!   a systemd-like supervisor that restarts a process that fails.
 //! - [`unit`]: the command line a systemd unit of `deploy/systemd` would run.
+//! - [`netns_fleet`]: a fleet on such a LAN, each robot installed and started as on a
+//!   real robot.
 #![warn(missing_docs)]
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -23,6 +25,7 @@ use std::sync::{Mutex, MutexGuard};
 
 pub mod bins;
 pub mod netns;
+pub mod netns_fleet;
 pub mod tools;
 pub mod unit;
 

@@ -301,6 +301,11 @@ impl Proc {
         }
     }
 
+    /// Its process id (`ip netns exec` execs the program, so this is the program's).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Whether it is still running.
     pub fn running(&mut self) -> bool {
         matches!(self.child.try_wait(), Ok(None))

@@ -12,8 +12,13 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use tubefleet_agent::scenario::Scenario;
-use tubefleet_tests::netns::{Lan, Proc, Spec, Supervised};
-use tubefleet_tests::{bins, tmp_scratch, tools, unit, workspace};
+use tubefleet_tests::netns::Proc;
+use tubefleet_tests::netns_fleet::{
+    self, fleet_lan, link_robot_bins, now_ms, start_fleet, tls_config_for, zenoh_config, Install,
+};
+use tubefleet_tests::{tmp_scratch, tools, workspace};
+
+mod netns_estop;
 
 const PROBE: &str = env!("CARGO_BIN_EXE_tf-probe");
 
@@ -41,8 +46,14 @@ struct Opts {
     security: Security,
     /// Kill this robot's agent (SIGKILL) this long after tick 0.
     crash: Option<(u32, f64)>,
+    /// mTLS: the operator engages the fleet e-stop this long after tick 0 and releases
+    /// it [`ESTOP_HOLD_S`] later (`tf-probe estop`, report "operator-estop").
+    estop_at: Option<f64>,
     max_s: f64,
 }
+
+/// How long the operator holds the e-stop before releasing it [s].
+const ESTOP_HOLD_S: f64 = 2.0;
 
 struct Outcome {
     report: serde_json::Value,
@@ -54,100 +65,8 @@ struct Outcome {
     hung: Vec<String>,
 }
 
-fn now_ms() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as u64)
-}
-
-/// The shipped gateway configuration for the loopback simulator: the body starts at the
-/// robot's start pose, with the scenario's velocity bounds and disturbance (a seed per
-/// robot), as `fleet run` sets up its loopback robots; no acceleration limits (the
-/// controller's model has none).
-fn gateway_config(dir: &Path, s: &Scenario, id: u32, start: [f64; 3]) -> PathBuf {
-    let text = std::fs::read_to_string(workspace().join("deploy/config/gateway.toml"))
-        .expect("gateway.toml");
-    let mut out = String::new();
-    let mut section = String::new();
-    for line in text.lines() {
-        let t = line.trim();
-        if t.starts_with('[') {
-            section = t.to_string();
-        }
-        let key = t.split('=').next().unwrap_or("").trim();
-        let bounds = match section.as_str() {
-            "[limits.linear]" => s.v_bounds,
-            _ => s.omega_bounds,
-        };
-        let new = match (section.as_str(), key) {
-            (_, "min_acceleration" | "max_acceleration") => continue,
-            ("[limits.linear]" | "[limits.angular]", "min_velocity") => {
-                format!("min_velocity = {:?}", bounds[0])
-            }
-            ("[limits.linear]" | "[limits.angular]", "max_velocity") => {
-                format!("max_velocity = {:?}", bounds[1])
-            }
-            ("[loopback]", "start") => format!("start = {:?}", start),
-            // As in `fleet run`: velocity-controlled motors (10 ms time constant).
-            ("[loopback]", "wheel_time_constant") => "wheel_time_constant = 0.01".to_string(),
-            ("[loopback]", "seed") => format!("seed = {}", s.seed * 1000 + u64::from(id)),
-            ("[loopback]", "dt") => format!("dt = {:?}", s.dt),
-            ("[loopback]", "disturbance") => format!("disturbance = {:?}", s.disturbance),
-            _ => line.to_string(),
-        };
-        out.push_str(&new);
-        out.push('\n');
-    }
-    assert!(
-        out.contains("start = ["),
-        "deploy/config/gateway.toml has no loopback start"
-    );
-    let p = dir.join(format!("gateway-{id}.toml"));
-    std::fs::write(&p, out).expect("write gateway config");
-    p
-}
-
-/// A shipped Zenoh configuration with the multicast interface set to the LAN's.
-fn zenoh_config(src: &Path, dir: &Path, name: &str) -> PathBuf {
-    let text = std::fs::read_to_string(src).expect("zenoh config");
-    let text = text.replace("interface: \"wlan0\"", "interface: \"eth0\"");
-    assert!(
-        text.contains("interface: \"eth0\""),
-        "{} names no wlan0",
-        src.display()
-    );
-    let p = dir.join(name);
-    std::fs::write(&p, text).expect("write zenoh config");
-    p
-}
-
-/// The mTLS configuration for a holder of `<cert_dir>/<cn>.pem` and `.key`.
-fn tls_config_for(mtls: &Path, ca: &Path, cert_dir: &Path, cn: &str, out: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(mtls).expect("zenoh-mtls.json5");
-    let text = text
-        .replace("/etc/tubefleet/tls/ca.pem", &ca.display().to_string())
-        .replace(
-            "/etc/tubefleet/tls/robot.pem",
-            &cert_dir.join(format!("{cn}.pem")).display().to_string(),
-        )
-        .replace(
-            "/etc/tubefleet/tls/robot.key",
-            &cert_dir.join(format!("{cn}.key")).display().to_string(),
-        );
-    std::fs::write(out, text).expect("write");
-    out.to_path_buf()
-}
-
 fn probe(name: &str, ns: &str, dir: &Path, args: Vec<String>) -> Proc {
-    Proc::start(Spec {
-        name: name.into(),
-        ns: ns.into(),
-        program: PROBE.into(),
-        args,
-        env: vec![],
-        log: dir.join(format!("{name}.log")),
-    })
-    .expect("tf-probe")
+    netns_fleet::probe(Path::new(PROBE), name, ns, dir, args)
 }
 
 fn run_fleet(o: &Opts) -> Outcome {
@@ -159,14 +78,7 @@ fn run_fleet(o: &Opts) -> Outcome {
     let dir = tmp_scratch(o.name);
     eprintln!("{}: logs in {}", o.name, dir.display());
 
-    // Binaries (the debug build is fine: the dev profile optimises).
-    let bin = dir.join("bin");
-    std::fs::create_dir_all(&bin).expect("bin dir");
-    for b in ["agent", "gateway"] {
-        let src = bins::robot_bin(b);
-        assert!(src.exists(), "{} missing", src.display());
-        std::os::unix::fs::symlink(&src, bin.join(b)).expect("symlink");
-    }
+    let bin = link_robot_bins(&dir);
 
     // Zenoh configuration and, with mTLS, the fleet's certificates.
     let tls = dir.join("tls");
@@ -204,89 +116,20 @@ fn run_fleet(o: &Opts) -> Outcome {
     } else {
         1
     };
-    let lan = Lan::new(n + extra).expect("namespaces");
-    if let Some(p) = o.loss_percent {
-        // The robots' links lose packets; the recorder's do not. It stands for a motion
-        // capture system on its own wired network, and the safety figures are only as
-        // good as its samples: with loss on its link too, it once got 90 of robot 4's
-        // ~950 truth samples (CI) and could not tell whether robot 4 kept its distance.
-        let recorder = lan.hosts[n].ip.as_str();
-        for h in &lan.hosts[..n] {
-            lan.set_loss(h, p, &[recorder]).expect("nft");
-        }
-    }
+    let lan = fleet_lan(n, extra, o.loss_percent);
 
     // Install every robot as deploy/install.sh would, into a folder standing for its /,
     // and start its gateway, then its agent, with the units' command lines.
     let epoch_ms = now_ms() + 7000;
-    let mut gateways = Vec::new();
-    let mut agents: Vec<(u32, Supervised)> = Vec::new();
-    for (i, r) in s.robots.iter().enumerate() {
-        let host = &lan.hosts[i];
-        let dest = dir.join(format!("robot-{}", r.id));
-        let gcfg = gateway_config(&dir, &s, r.id, r.start);
-        let mut c = Command::new(root.join("deploy/install.sh"));
-        c.arg("--dest")
-            .arg(&dest)
-            .arg("--bin-dir")
-            .arg(&bin)
-            .arg("--scenario")
-            .arg(&scenario_path)
-            .arg("--gateway-config")
-            .arg(&gcfg)
-            .arg("--zenoh-config")
-            .arg(&zsrc);
-        if o.security == Security::MtlsWithIntruders {
-            c.arg("--tls-dir").arg(&tls);
-        }
-        c.arg(format!("robot-{}.lan", r.id)).arg(r.id.to_string());
-        tools::run_ok(&mut c);
-        let units = dest.join("etc/systemd/system");
-        let id = r.id.to_string();
-        let g = unit::command(
-            &units.join("tubefleet-gateway@.service"),
-            &id,
-            &[("GATEWAY_ARGS", "--loopback")],
-        )
-        .expect("gateway unit");
-        // The loopback simulator's true pose stands in for a motion-capture system, as
-        // in the paper's experiments and in `fleet run` (odometry alone drifts with the
-        // disturbance, and the safety figures are measured on the true pose).
-        let epoch = format!("--epoch-unix-ms {epoch_ms} --pose-source truth");
-        let a = unit::command(
-            &units.join("tubefleet-agent@.service"),
-            &id,
-            &[("AGENT_ARGS", &epoch)],
-        )
-        .expect("agent unit");
-        assert_eq!(a.restart, "on-failure");
-        let spec = |name: String, u: &unit::UnitCommand| Spec {
-            log: dir.join(format!("{name}.log")),
-            name,
-            ns: host.ns.clone(),
-            program: u.program.clone(),
-            args: u.args.clone(),
-            // The unit's RUST_LOG; `TF_NETNS_RUST_LOG` replaces it (e.g.
-            // `info,tubefleet_agent=debug` logs every tick of every agent).
-            env: u
-                .env
-                .iter()
-                .filter(|(k, _)| k.as_str() == "RUST_LOG")
-                .map(|(k, v)| {
-                    let v = std::env::var("TF_NETNS_RUST_LOG").unwrap_or(v.clone());
-                    (k.clone(), v)
-                })
-                .collect(),
-        };
-        gateways.push(Proc::start(spec(format!("gateway-{id}"), &g)).expect("gateway"));
-        agents.push((
-            r.id,
-            Supervised::start(
-                spec(format!("agent-{id}"), &a),
-                Duration::from_secs_f64(a.restart_sec),
-            ),
-        ));
-    }
+    let install = Install {
+        dir: &dir,
+        bin: &bin,
+        scenario_path: &scenario_path,
+        zenoh: &zsrc,
+        tls: (o.security == Security::MtlsWithIntruders).then_some(tls.as_path()),
+        epoch_ms,
+    };
+    let robots = start_fleet(&install, &s, &lan);
 
     // Recorder.
     let rec_cfg = match o.security {
@@ -439,8 +282,32 @@ fn run_fleet(o: &Opts) -> Outcome {
                 s.robots[1].id.to_string(),
                 "--at".into(),
                 format!("{},{}", g1[0], g1[1]),
+                "--estop".into(),
             ],
         ));
+        // The operator's fleet e-stop, from the operator's host.
+        if let Some(at) = o.estop_at {
+            let out = dir.join("operator-estop.json");
+            let args = vec![
+                "estop".into(),
+                "--scenario".into(),
+                scen.clone(),
+                "--epoch-unix-ms".into(),
+                epoch_ms.to_string(),
+                "--engage-at-s".into(),
+                at.to_string(),
+                "--hold-s".into(),
+                ESTOP_HOLD_S.to_string(),
+                "--watch-s".into(),
+                "3".into(),
+                "--out".into(),
+                out.display().to_string(),
+                "--zenoh-config".into(),
+                op_cfg.display().to_string(),
+            ];
+            let p = probe("operator-estop", &lan.hosts[n + 4].ns, &dir, args);
+            intruders.push(("operator-estop".to_string(), out, p));
+        }
     }
 
     // Crash an agent.
@@ -449,7 +316,7 @@ fn run_fleet(o: &Opts) -> Outcome {
         while now_ms() < when {
             std::thread::sleep(Duration::from_millis(20));
         }
-        let (_, sup) = agents.iter().find(|(id, _)| *id == robot).expect("robot");
+        let sup = &robots.iter().find(|r| r.id == robot).expect("robot").agent;
         assert!(sup.crash(), "agent {robot} was not running at {at} s");
         eprintln!("{}: killed agent {robot} (SIGKILL) at t = {at} s", o.name);
     }
@@ -476,9 +343,8 @@ fn run_fleet(o: &Opts) -> Outcome {
         intr.push((name, v));
     }
     let dropped = lan.hosts[..n].iter().map(|h| lan.dropped(h)).collect();
-    let restarts = agents.iter().map(|(id, s)| (*id, s.restarts())).collect();
-    drop(agents);
-    drop(gateways);
+    let restarts = robots.iter().map(|r| (r.id, r.agent.restarts())).collect();
+    drop(robots);
     drop(lan);
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report_path).expect("report"))
@@ -613,6 +479,7 @@ fn netns_fleet_arrives_over_multicast_scouting() {
         loss_percent: None,
         security: Security::Open,
         crash: None,
+        estop_at: None,
         max_s: 30.0,
     });
     figure(format!(
@@ -638,6 +505,7 @@ fn netns_fleet_arrives_with_20_percent_packet_loss() {
         loss_percent: Some(20),
         security: Security::Open,
         crash: None,
+        estop_at: None,
         // Fleet arrival took 8.3–27.8 s in 13 runs here (holding the course while a
         // plan is missing costs time); the limit is for a fleet that does not arrive.
         max_s: 60.0,
@@ -680,6 +548,7 @@ fn netns_mtls_keeps_out_hosts_without_a_fleet_certificate() {
         loss_percent: None,
         security: Security::MtlsWithIntruders,
         crash: None,
+        estop_at: Some(3.0),
         max_s: 30.0,
     };
     let out = run_fleet(&opts);
@@ -761,6 +630,7 @@ fn netns_mtls_keeps_out_hosts_without_a_fleet_certificate() {
                     "victim_cmd",
                     "victim_truth",
                     "own_key_claims_victim",
+                    "estop",
                 ] {
                     assert!(
                         v["forged"][kind].as_u64().unwrap_or(0) > 0,
@@ -793,6 +663,19 @@ fn netns_mtls_keeps_out_hosts_without_a_fleet_certificate() {
     // robot reached its scenario goal (the intruders' goal is elsewhere, and their fake
     // robot stands on robot 1's goal).
     assert_arrived_safely("mTLS", &out);
+    // The operator's e-stop stopped every robot, the impostor's none.
+    let ids: Vec<String> = robots.keys().cloned().collect();
+    let estop = out
+        .intruders
+        .iter()
+        .find(|(n, _)| n == "operator-estop")
+        .map(|(_, v)| v)
+        .expect("the operator's e-stop report");
+    figure(netns_estop::assert_estop(
+        estop,
+        &ids,
+        &out.dir.display().to_string(),
+    ));
     figure(format!(
         "netns mTLS: fleet arrival {:.2} s (per robot {}), intruders {:?}, test {:.1} s",
         fnum(&out.report["fleet_arrival_s"]),
@@ -820,6 +703,7 @@ fn netns_restarted_agent_rejoins_and_arrives() {
         loss_percent: None,
         security: Security::Open,
         crash: Some((2, 2.5)),
+        estop_at: None,
         max_s: 30.0,
     });
     assert_eq!(
@@ -894,6 +778,7 @@ fn netns_mtls_fleet_starts_join_every_robot() {
         loss_percent: None,
         security: Security::MtlsWithIntruders,
         crash: None,
+        estop_at: None,
         max_s: 2.0,
     };
     let mut failed = Vec::new();

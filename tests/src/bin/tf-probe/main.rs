@@ -5,7 +5,11 @@
 //! tf-probe record --scenario F --epoch-unix-ms MS --max-s S --out FILE [zenoh options]
 //! tf-probe inject --scenario F --duration-s S --out FILE [--goal X,Y] [--goal-robot N]...
 //!                 [--fake-plan X,Y] [--impersonate VICTIM --own-id OWN --at X,Y]
-//!                 [zenoh options]
+//!                 [--estop] [zenoh options]
+//! tf-probe estop  --scenario F --epoch-unix-ms MS --engage-at-s A --hold-s H --watch-s W
+//!                 --out FILE [zenoh options]
+//! tf-probe soak   --scenario F --epoch-unix-ms MS --duration-s S [--goal-period-s P]
+//!                 [--window-s W] [--lost-after-s L] --out FILE [zenoh options]
 //! ```
 //! `record` samples every robot's ground truth (`truth`) and status, and writes a JSON
 //! report: per robot the arrival time (first time after tick 0 from which it stays
@@ -24,7 +28,11 @@
 //! VICTIM's keys, a plan and a ground truth standing at `--at`, and a command to spin on
 //! the spot; and under its own key OWN a plan whose payload claims to be VICTIM's. Access
 //! control must drop the first kind on arrival; the agents must count the second as
-//! spoofed. Its report says how many of each it sent.
+//! spoofed. Its report says how many of each it sent. With `--estop` it also publishes
+//! a fleet e-stop engage ten times a second, which only an operator may send.
+//!
+//! `estop` is the operator's e-stop, measured (see `estop.rs`); `soak` the operator and
+//! recorder of a long run that changes goals (see `soak.rs`).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -36,6 +44,9 @@ use tubefleet_agent::node::now_unix_us;
 use tubefleet_agent::scenario::Scenario;
 use tubefleet_agent::zconf::ZenohArgs;
 use tubefleet_proto::{self as proto, keys, Goal, PlanMsg, Pose2, Status, Truth};
+
+mod estop;
+mod soak;
 
 #[derive(Debug, Parser)]
 #[command(name = "tf-probe")]
@@ -88,9 +99,16 @@ enum Cmd {
         /// Where the impersonated robot's forged plan and truth stand.
         #[arg(long, value_parser = parse_xy)]
         at: Option<[f64; 2]>,
+        /// Also publish fleet e-stop engages.
+        #[arg(long)]
+        estop: bool,
         #[command(flatten)]
         zenoh: ZenohArgs,
     },
+    /// Engage and release the fleet e-stop; report how every robot stopped.
+    Estop(estop::EstopArgs),
+    /// Change goals periodically and record a long run's safety, arrivals and losses.
+    Soak(soak::SoakArgs),
 }
 
 /// `inject --impersonate`: who is forged, under which certificate, and where.
@@ -150,6 +168,7 @@ fn main() -> std::process::ExitCode {
                 impersonate,
                 own_id,
                 at,
+                estop,
                 zenoh,
             } => {
                 let impostor = match (impersonate, own_id, at) {
@@ -164,10 +183,13 @@ fn main() -> std::process::ExitCode {
                     &goal_robot,
                     fake_plan,
                     impostor,
+                    estop,
                     &zenoh,
                 )
                 .await
             }
+            Cmd::Estop(a) => estop::run(&a).await,
+            Cmd::Soak(a) => soak::run(&a).await,
         }
     });
     match r {
@@ -177,6 +199,32 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// Subscribes to `key` (a wildcard over the robots of `fleet`) and calls `f(robot, msg)`
+/// for every sample under a robot's key whose payload decodes as `T`; the rest is dropped.
+async fn each_robot<T, F>(
+    session: &zenoh::Session,
+    fleet: &str,
+    key: String,
+    f: F,
+) -> Result<zenoh::pubsub::Subscriber<()>, BoxError>
+where
+    T: proto::Message,
+    F: Fn(u32, T) + Send + Sync + 'static,
+{
+    let fleet = fleet.to_string();
+    Ok(session
+        .declare_subscriber(key)
+        .callback(move |smp| {
+            if let (Some(id), Ok(m)) = (
+                keys::robot_of(&fleet, smp.key_expr().as_str()),
+                proto::decode::<T>(&smp.payload().to_bytes()),
+            ) {
+                f(id, m);
+            }
+        })
+        .await?)
 }
 
 #[derive(Default)]
@@ -222,68 +270,55 @@ async fn record(
     let session = zenoh::open(zenoh::Config::try_from(z)?).await?;
     let seen = Arc::new(Mutex::new(Seen::default()));
     let sn = seen.clone();
-    let f = fleet.clone();
-    let _truth = session
-        .declare_subscriber(keys::all_truth(&fleet))
-        .callback(move |smp| {
-            if let (Some(id), Ok(t)) = (
-                keys::robot_of(&f, smp.key_expr().as_str()),
-                proto::decode::<Truth>(&smp.payload().to_bytes()),
-            ) {
-                if t.robot == id {
-                    if let Ok(mut g) = sn.lock() {
-                        g.truth.entry(id).or_default().push((t.stamp_us, t.pose));
-                    }
+    let _truth = each_robot(
+        &session,
+        &fleet,
+        keys::all_truth(&fleet),
+        move |id, t: Truth| {
+            if t.robot == id {
+                if let Ok(mut g) = sn.lock() {
+                    g.truth.entry(id).or_default().push((t.stamp_us, t.pose));
                 }
             }
-        })
-        .await?;
+        },
+    )
+    .await?;
     let sn = seen.clone();
-    let f = fleet.clone();
-    let _cmds = session
-        .declare_subscriber(format!("{}/{fleet}/*/cmd", keys::ROOT))
-        .callback(move |smp| {
-            if let (Some(id), Ok(c)) = (
-                keys::robot_of(&f, smp.key_expr().as_str()),
-                proto::decode::<proto::OmniCmd>(&smp.payload().to_bytes()),
-            ) {
-                if c.cmd.robot == id {
-                    if let Ok(mut g) = sn.lock() {
-                        g.cmds.entry(id).or_default().push((now_unix_us(), c.cmd.v));
-                    }
-                }
+    let cmd_key = format!("{}/{fleet}/*/cmd", keys::ROOT);
+    let _cmds = each_robot(&session, &fleet, cmd_key, move |id, c: proto::OmniCmd| {
+        if c.cmd.robot == id {
+            if let Ok(mut g) = sn.lock() {
+                g.cmds.entry(id).or_default().push((now_unix_us(), c.cmd.v));
             }
-        })
-        .await?;
+        }
+    })
+    .await?;
     let sn = seen.clone();
-    let f = fleet.clone();
-    let _status = session
-        .declare_subscriber(keys::all_status(&fleet))
-        .callback(move |smp| {
-            if let (Some(id), Ok(st)) = (
-                keys::robot_of(&f, smp.key_expr().as_str()),
-                proto::decode::<Status>(&smp.payload().to_bytes()),
-            ) {
-                if st.robot == id && st.fleet == tag {
-                    if let Ok(mut g) = sn.lock() {
-                        // A restarted agent: its status stops for more than a second,
-                        // or its counters start again from zero.
-                        let restarted = g.status.get(&id).is_some_and(|old| {
-                            st.k > old.k + 5
-                                || st.counters.goals_taken < old.counters.goals_taken
-                                || st.counters.missing_odom < old.counters.missing_odom
-                        });
-                        if restarted {
-                            *g.restarts.entry(id).or_default() += 1;
-                        }
-                        let m = g.max_neighbours.entry(id).or_default();
-                        *m = (*m).max(st.neighbours);
-                        g.status.insert(id, st);
+    let _status = each_robot(
+        &session,
+        &fleet,
+        keys::all_status(&fleet),
+        move |id, st: Status| {
+            if st.robot == id && st.fleet == tag {
+                if let Ok(mut g) = sn.lock() {
+                    // A restarted agent: its status stops for more than a second, or its
+                    // counters start again from zero.
+                    let restarted = g.status.get(&id).is_some_and(|old| {
+                        st.k > old.k + 5
+                            || st.counters.goals_taken < old.counters.goals_taken
+                            || st.counters.missing_odom < old.counters.missing_odom
+                    });
+                    if restarted {
+                        *g.restarts.entry(id).or_default() += 1;
                     }
+                    let m = g.max_neighbours.entry(id).or_default();
+                    *m = (*m).max(st.neighbours);
+                    g.status.insert(id, st);
                 }
             }
-        })
-        .await?;
+        },
+    )
+    .await?;
 
     let epoch_us = epoch_ms * 1000;
     let end_us = epoch_us + (max_s * 1e6) as u64;
@@ -496,6 +531,7 @@ async fn inject(
     goal_robots: &[u32],
     fake_plan: Option<[f64; 2]>,
     impostor: Option<Impostor>,
+    estop: bool,
     z: &ZenohArgs,
 ) -> Result<(), BoxError> {
     let s = Scenario::from_file(path)?;
@@ -586,6 +622,18 @@ async fn inject(
                     Ok(()) => *forged.entry(what).or_default() += 1,
                     Err(_) => put_errors += 1,
                 }
+            }
+        }
+        if estop {
+            let e = proto::Estop {
+                fleet: tag,
+                seq: (now_unix_us() / 10_000) as u32,
+                action: proto::EstopAction::Engage,
+                stamp_us: now_unix_us(),
+            };
+            match session.put(keys::estop(&fleet), proto::encode(&e)).await {
+                Ok(()) => *forged.entry("estop").or_default() += 1,
+                Err(_) => put_errors += 1,
             }
         }
         if let Some(gxy) = goal {
