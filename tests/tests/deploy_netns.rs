@@ -2,7 +2,9 @@
 //! Wi-Fi LAN stand-in), each running the robot's gateway (with the loopback simulator)
 //! and agent as the systemd units in `deploy/systemd` would, installed by
 //! `deploy/install.sh --dest`; peers find each other by multicast scouting on the
-//! bridge. A recorder on its own host (`tf-probe record`) samples ground truth.
+//! bridge. A recorder on its own host (`tf-probe record`) samples ground truth. The mTLS
+//! run adds intruders, an impostor with a robot's valid certificate, and the operator's
+//! fleet e-stop (`tf-probe estop`, checked in `netns_estop`).
 //!
 //! Run as root; in CI (`CI` set) a missing tool fails the test, elsewhere it skips.
 //! The runs are serialised (one fleet at a time on a 2-core machine).

@@ -12,6 +12,8 @@
 //! Environment: `TF_SOAK_MINUTES` (60), `TF_SOAK_KILL_EVERY_MIN` (10), `TF_SOAK_LOSS` (20 %),
 //! `TF_SOAK_GOAL_PERIOD_S` (30), `TF_SOAK_RSS_EVERY_MIN` (5).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic on their own data
+
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
