@@ -21,7 +21,7 @@ use std::time::Duration;
 
 use tubefleet_agent::scenario::Scenario;
 use tubefleet_tests::netns_fleet::{
-    fleet_lan, link_robot_bins, now_ms, probe, rss_kb, start_fleet, zenoh_config, Install,
+    cpu_s, fleet_lan, link_robot_bins, now_ms, probe, rss_kb, start_fleet, zenoh_config, Install,
     RobotProcs,
 };
 use tubefleet_tests::{tmp_scratch, tools, workspace};
@@ -39,16 +39,18 @@ fn fnum(v: &serde_json::Value) -> String {
     v.as_f64().map_or("-".into(), |x| format!("{x:.3}"))
 }
 
-/// One RSS sample: minutes after tick 0, then per process [kB] (None: not running).
-type RssRow = (f64, BTreeMap<String, Option<u64>>);
+/// One sample: minutes after tick 0, then per process its RSS [kB] and CPU time so far
+/// [s] (None: not running).
+type RssRow = (f64, BTreeMap<String, (Option<u64>, Option<f64>)>);
 
 fn sample_rss(robots: &[RobotProcs], recorder: u32, t_min: f64) -> RssRow {
+    let of = |pid: Option<u32>| (pid.and_then(rss_kb), pid.and_then(cpu_s));
     let mut m = BTreeMap::new();
     for r in robots {
-        m.insert(format!("gateway-{}", r.id), rss_kb(r.gateway.pid()));
-        m.insert(format!("agent-{}", r.id), r.agent.pid().and_then(rss_kb));
+        m.insert(format!("gateway-{}", r.id), of(Some(r.gateway.pid())));
+        m.insert(format!("agent-{}", r.id), of(r.agent.pid()));
     }
-    m.insert("recorder".into(), rss_kb(recorder));
+    m.insert("recorder".into(), of(Some(recorder)));
     (t_min, m)
 }
 
@@ -232,13 +234,23 @@ fn table(
             for (_, row) in rss {
                 let v = row
                     .get(name)
-                    .copied()
-                    .flatten()
+                    .and_then(|(kb, _)| *kb)
                     .map_or("-".into(), |kb| format!("{:.1}", kb as f64 / 1024.0));
                 let _ = write!(o, "{v:>8}");
             }
             let _ = writeln!(o);
         }
+    }
+    if let Some((t, last)) = rss.last() {
+        let cpu: Vec<String> = last
+            .iter()
+            .map(|(name, (_, c))| format!("{name} {}", c.map_or("-".into(), |c| format!("{c:.0}"))))
+            .collect();
+        let _ = writeln!(
+            o,
+            "CPU time [s] by {t:.1} min (an agent's since its last start): {}",
+            cpu.join(", ")
+        );
     }
     let _ = writeln!(
         o,
