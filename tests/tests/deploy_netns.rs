@@ -675,6 +675,7 @@ fn netns_mtls_keeps_out_hosts_without_a_fleet_certificate() {
         .expect("the operator's e-stop report");
     figure(netns_estop::assert_estop(
         estop,
+        &out.report,
         &ids,
         &out.dir.display().to_string(),
     ));

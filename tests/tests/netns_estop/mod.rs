@@ -11,11 +11,15 @@ fn num(v: &Value) -> f64 {
 /// Asserts what the operator's report `r` must show for every robot in `ids`: the robots
 /// drove until the operator's engage (the impostor's engages stopped nobody and no status
 /// reported an e-stop before), then every robot's wheels went to zero and stayed there and
-/// its true pose stood still until the release, every agent reported the e-stop in its
-/// status throughout the hold, and after the release every status cleared and the wheels
-/// turned again. Returns the figure line: per robot the time from the publish to zero
-/// wheel speed, to its e-stopped status, and from the release to its clear status.
-pub fn assert_estop(r: &Value, ids: &[String], logs: &str) -> String {
+/// its true pose stood still until the release, and every agent reported the e-stop in its
+/// status throughout the hold. That the release released is judged from the recorder's
+/// report `rec` (which watches to the end): every robot arrived after the release, and its
+/// last status reports no e-stop. Returns the figure line: per robot the time from the
+/// publish to zero wheel speed, to its e-stopped status, and from the release to its clear
+/// status as the operator saw them.
+pub fn assert_estop(r: &Value, rec: &Value, ids: &[String], logs: &str) -> String {
+    let released_s = (num(&r["release_unix_us"]) - num(&r["engage_unix_us"])) / 1e6
+        + num(&r["engage_after_tick0_s"]);
     let robots = &r["robots"];
     let mut figures = Vec::new();
     for id in ids {
@@ -49,10 +53,10 @@ pub fn assert_estop(r: &Value, ids: &[String], logs: &str) -> String {
                 && x["clear_statuses_in_hold"].as_u64() == Some(0),
             "the agent did not report the e-stop throughout the hold: {ctx}"
         );
+        let after = &rec["robots"][id.as_str()];
         assert!(
-            x["status_clear_after_release_ms"].as_f64().is_some()
-                && x["wheels_turn_after_release_ms"].as_f64().is_some(),
-            "not released (or stopped again by the impostor): {ctx}"
+            num(&after["arrival_s"]) > released_s && after["last_estop"].as_bool() == Some(false),
+            "not released (or stopped again by the impostor): released at {released_s:.2} s, recorder {after}; {ctx}"
         );
         figures.push(format!(
             "{id}: zero wheels {:.0} ms (first zero {:.0} ms), status {:.0} ms, cleared {:.0} ms after release",

@@ -142,41 +142,34 @@ pub async fn run(a: &EstopArgs) -> Result<(), BoxError> {
     let fleet = s.name.clone();
     let session = zenoh::open(zenoh::Config::try_from(&a.zenoh)?).await?;
     let seen = Arc::new(Mutex::new(Seen::default()));
-    let sn = seen.clone();
     let odom_key = format!("{}/{fleet}/*/odom", keys::ROOT);
-    let _odom = each_robot(&session, &fleet, odom_key, move |id, o: Odom| {
-        if let Ok(mut g) = sn.lock() {
-            g.odom
-                .entry(id)
-                .or_default()
-                .push((o.stamp_us, o.v, o.omega));
-        }
+    let _odom = each_robot(&session, &fleet, odom_key, &seen, |g, id, o: Odom| {
+        g.odom
+            .entry(id)
+            .or_default()
+            .push((o.stamp_us, o.v, o.omega));
     })
     .await?;
-    let sn = seen.clone();
     let _truth = each_robot(
         &session,
         &fleet,
         keys::all_truth(&fleet),
-        move |id, t: Truth| {
-            if let Ok(mut g) = sn.lock() {
-                g.truth.entry(id).or_default().push((t.stamp_us, t.pose));
-            }
+        &seen,
+        |g, id, t: Truth| {
+            g.truth.entry(id).or_default().push((t.stamp_us, t.pose));
         },
     )
     .await?;
-    let sn = seen.clone();
     let _status = each_robot(
         &session,
         &fleet,
         keys::all_status(&fleet),
-        move |id, st: Status| {
-            if let Ok(mut g) = sn.lock() {
-                g.status
-                    .entry(id)
-                    .or_default()
-                    .push((now_unix_us(), st.estop));
-            }
+        &seen,
+        |g, id, st: Status| {
+            g.status
+                .entry(id)
+                .or_default()
+                .push((now_unix_us(), st.estop));
         },
     )
     .await?;
@@ -207,12 +200,13 @@ pub async fn run(a: &EstopArgs) -> Result<(), BoxError> {
     publ.put(bytes).await?;
     until(release + (a.watch_s * 1e6) as u64).await;
     let peers = session.info().peers_zid().await.count();
-    let g = seen.lock().map_err(|_| "poisoned")?;
-    let robots: serde_json::Map<String, Value> = s
-        .robots
-        .iter()
-        .map(|r| (r.id.to_string(), robot_report(&g, r.id, engage, release)))
-        .collect();
+    let robots: serde_json::Map<String, Value> = {
+        let g = seen.lock().map_err(|_| "poisoned")?;
+        s.robots
+            .iter()
+            .map(|r| (r.id.to_string(), robot_report(&g, r.id, engage, release)))
+            .collect()
+    };
     let report = json!({
         "engage_unix_us": engage,
         "release_unix_us": release,
@@ -220,7 +214,6 @@ pub async fn run(a: &EstopArgs) -> Result<(), BoxError> {
         "peers": peers,
         "robots": robots,
     });
-    drop(g);
     std::fs::write(&a.out, serde_json::to_string_pretty(&report)?)?;
     let _ = session.close().await;
     Ok(())

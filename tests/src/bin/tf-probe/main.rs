@@ -201,30 +201,63 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-/// Subscribes to `key` (a wildcard over the robots of `fleet`) and calls `f(robot, msg)`
-/// for every sample under a robot's key whose payload decodes as `T`; the rest is dropped.
-async fn each_robot<T, F>(
+/// A message that names the robot it is about.
+trait FromRobot: proto::Message {
+    fn robot(&self) -> u32;
+}
+impl FromRobot for Truth {
+    fn robot(&self) -> u32 {
+        self.robot
+    }
+}
+impl FromRobot for Status {
+    fn robot(&self) -> u32 {
+        self.robot
+    }
+}
+impl FromRobot for proto::Odom {
+    fn robot(&self) -> u32 {
+        self.robot
+    }
+}
+impl FromRobot for proto::OmniCmd {
+    fn robot(&self) -> u32 {
+        self.cmd.robot
+    }
+}
+
+/// Subscribes to `key` (a wildcard over the robots of `fleet`) and calls
+/// `f(state, robot, msg)` for every sample under a robot's key whose payload decodes as
+/// `T` and names that robot; the rest is dropped.
+async fn each_robot<T, S, F>(
     session: &zenoh::Session,
     fleet: &str,
     key: String,
+    state: &Arc<Mutex<S>>,
     f: F,
 ) -> Result<zenoh::pubsub::Subscriber<()>, BoxError>
 where
-    T: proto::Message,
-    F: Fn(u32, T) + Send + Sync + 'static,
+    T: FromRobot,
+    S: Send + 'static,
+    F: Fn(&mut S, u32, T) + Send + Sync + 'static,
 {
     let fleet = fleet.to_string();
-    Ok(session
+    let state = state.clone();
+    session
         .declare_subscriber(key)
         .callback(move |smp| {
             if let (Some(id), Ok(m)) = (
                 keys::robot_of(&fleet, smp.key_expr().as_str()),
                 proto::decode::<T>(&smp.payload().to_bytes()),
             ) {
-                f(id, m);
+                if m.robot() == id {
+                    if let Ok(mut g) = state.lock() {
+                        f(&mut g, id, m);
+                    }
+                }
             }
         })
-        .await?)
+        .await
 }
 
 #[derive(Default)]
@@ -269,53 +302,49 @@ async fn record(
     let tag = proto::fleet_tag(&fleet);
     let session = zenoh::open(zenoh::Config::try_from(z)?).await?;
     let seen = Arc::new(Mutex::new(Seen::default()));
-    let sn = seen.clone();
     let _truth = each_robot(
         &session,
         &fleet,
         keys::all_truth(&fleet),
-        move |id, t: Truth| {
-            if t.robot == id {
-                if let Ok(mut g) = sn.lock() {
-                    g.truth.entry(id).or_default().push((t.stamp_us, t.pose));
-                }
-            }
+        &seen,
+        |g, id, t: Truth| {
+            g.truth.entry(id).or_default().push((t.stamp_us, t.pose));
         },
     )
     .await?;
-    let sn = seen.clone();
     let cmd_key = format!("{}/{fleet}/*/cmd", keys::ROOT);
-    let _cmds = each_robot(&session, &fleet, cmd_key, move |id, c: proto::OmniCmd| {
-        if c.cmd.robot == id {
-            if let Ok(mut g) = sn.lock() {
-                g.cmds.entry(id).or_default().push((now_unix_us(), c.cmd.v));
-            }
-        }
-    })
+    let _cmds = each_robot(
+        &session,
+        &fleet,
+        cmd_key,
+        &seen,
+        |g, id, c: proto::OmniCmd| {
+            g.cmds.entry(id).or_default().push((now_unix_us(), c.cmd.v));
+        },
+    )
     .await?;
-    let sn = seen.clone();
     let _status = each_robot(
         &session,
         &fleet,
         keys::all_status(&fleet),
-        move |id, st: Status| {
-            if st.robot == id && st.fleet == tag {
-                if let Ok(mut g) = sn.lock() {
-                    // A restarted agent: its status stops for more than a second, or its
-                    // counters start again from zero.
-                    let restarted = g.status.get(&id).is_some_and(|old| {
-                        st.k > old.k + 5
-                            || st.counters.goals_taken < old.counters.goals_taken
-                            || st.counters.missing_odom < old.counters.missing_odom
-                    });
-                    if restarted {
-                        *g.restarts.entry(id).or_default() += 1;
-                    }
-                    let m = g.max_neighbours.entry(id).or_default();
-                    *m = (*m).max(st.neighbours);
-                    g.status.insert(id, st);
-                }
+        &seen,
+        move |g, id, st: Status| {
+            if st.fleet != tag {
+                return;
             }
+            // A restarted agent: its status stops for more than a second, or its counters
+            // start again from zero.
+            let restarted = g.status.get(&id).is_some_and(|old| {
+                st.k > old.k + 5
+                    || st.counters.goals_taken < old.counters.goals_taken
+                    || st.counters.missing_odom < old.counters.missing_odom
+            });
+            if restarted {
+                *g.restarts.entry(id).or_default() += 1;
+            }
+            let m = g.max_neighbours.entry(id).or_default();
+            *m = (*m).max(st.neighbours);
+            g.status.insert(id, st);
         },
     )
     .await?;
@@ -433,6 +462,7 @@ fn evaluate(s: &Scenario, epoch_us: u64, g: &Seen) -> serde_json::Value {
                 "final_distance": last.map(|p| (p.x - r.goal[0]).hypot(p.y - r.goal[1])),
                 "counters": st.map(|s| serde_json::to_value(s.counters).unwrap_or_default()),
                 "last_k": st.map(|s| s.k),
+                "last_estop": st.map(|s| s.estop),
                 "max_neighbours": g.max_neighbours.get(&r.id),
                 "restarts_seen": g.restarts.get(&r.id).copied().unwrap_or(0),
                 // What the agent asked for, from tick 0 on (commands held at most the

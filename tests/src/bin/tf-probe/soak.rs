@@ -422,30 +422,24 @@ pub async fn run(args: &SoakArgs) -> Result<(), BoxError> {
         s,
     }));
     let session = zenoh::open(zenoh::Config::try_from(&args.zenoh)?).await?;
-    let st = state.clone();
     let _truth = each_robot(
         &session,
         &fleet,
         keys::all_truth(&fleet),
-        move |id, t: Truth| {
-            if t.robot == id {
-                if let Ok(mut g) = st.lock() {
-                    g.on_truth(t, now_unix_us());
-                }
-            }
+        &state,
+        |g, _, t: Truth| {
+            g.on_truth(t, now_unix_us());
         },
     )
     .await?;
-    let st = state.clone();
     let _status = each_robot(
         &session,
         &fleet,
         keys::all_status(&fleet),
-        move |id, s: Status| {
-            if s.robot == id && s.fleet == tag {
-                if let Ok(mut g) = st.lock() {
-                    g.on_status(s, now_unix_us());
-                }
+        &state,
+        move |g, _, s: Status| {
+            if s.fleet == tag {
+                g.on_status(s, now_unix_us());
             }
         },
     )
