@@ -1,8 +1,10 @@
 //! `fleet run`: the whole fleet as real processes on this machine. Per robot a loopback
 //! simulator (motor controller + body), a `gateway` and an `agent`, all talking over
 //! Zenoh; this process is a Zenoh router they all connect to (multicast scouting off,
-//! since it is unreliable on loopback) and the recorder: it samples every robot's true
-//! pose (`truth`) at each tick of the shared clock, takes the inputs and solve times from
+//! since it is unreliable on loopback) and the recorder: it keeps every true pose the
+//! robots' simulators publish (`truth`, 50 Hz by default), from which it takes each
+//! robot's pose at each tick of the shared clock and its motion in between for the
+//! continuous-time figures (`fleet_run_truth.rs`), takes the inputs and solve times from
 //! the agents' `status`, measures plan sizes and latencies, and samples each agent's CPU
 //! share and resident memory from `/proc`. It stops at the scenario's duration, or once
 //! every robot has stayed within goal tolerance for a second, and stops every child
@@ -38,6 +40,8 @@ use crate::sim::{SimResult, TickRecord};
 mod gateway_config;
 #[path = "fleet_run_plans.rs"]
 mod plans;
+#[path = "fleet_run_truth.rs"]
+mod truth;
 pub use gateway_config::loopback_gateway_config;
 use tubefleet_mpc::model::State;
 use tubefleet_mpc::FallbackReason;
@@ -75,6 +79,10 @@ pub struct NetworkFigures {
     pub agents: Vec<AgentUsage>,
     /// Per robot: the agent's last counters.
     pub counters: Vec<(u32, proto::Counters)>,
+    /// Per robot: true poses received on `truth` per second of the recorded run (the
+    /// loopback simulators publish 50 a second by default), what the continuous-time
+    /// figures of `summary.json` are measured on.
+    pub truth_rate_hz: Vec<(u32, f64)>,
 }
 
 /// One agent's resource use.
@@ -113,7 +121,10 @@ pub enum RunError {
 
 #[derive(Default)]
 struct Recorded {
+    /// Each robot's newest true pose.
     truth: HashMap<u32, Pose2>,
+    /// Every true pose, for the continuous-time figures.
+    truth_log: truth::TruthLog,
     status: BTreeMap<(u32, u64), Status>,
     plan_bytes: Vec<usize>,
     plan_latency_us: Vec<u64>,
@@ -220,6 +231,7 @@ async fn subscribe(
                 if t.robot == id {
                     if let Ok(mut g) = r.lock() {
                         g.truth.insert(id, t.pose);
+                        g.truth_log.push(id, t.stamp_us, t.pose);
                     }
                 }
             }
@@ -439,16 +451,16 @@ pub async fn record(
     out
 }
 
-/// The record of robot `robot` at recorded tick `k` (of period `dt`): its true pose `p`,
+/// The record of robot `robot` at recorded tick `k` (of period `dt`): its true pose `x`,
 /// the inputs, solve times, outcome and neighbours of its agent's status `st` for that
 /// tick (none: zero input, NaN solve times), with the lateral velocity `vy` of that
 /// tick's command.
-fn tick_record(k: u64, dt: f64, robot: u32, p: Pose2, st: Option<&Status>, vy: f64) -> TickRecord {
+fn tick_record(k: u64, dt: f64, robot: u32, x: State, st: Option<&Status>, vy: f64) -> TickRecord {
     TickRecord {
         k,
         t: k as f64 * dt,
         robot,
-        x: [p.x, p.y, p.theta],
+        x,
         u: st.map_or([0.0; 3], |st| [st.v, st.omega, vy]),
         stage1_ms: st.map_or(f64::NAN, |st| f64::from(st.stage1_ms)),
         stage2_ms: st.map_or(f64::NAN, |st| f64::from(st.stage2_ms)),
@@ -494,7 +506,14 @@ fn live_frame(
             let vy = lateral.get(&r.id).copied().unwrap_or(0.0);
             view.tick(
                 ns,
-                &tick_record(st.k.saturating_sub(k0), s.dt, r.id, p, Some(st), vy),
+                &tick_record(
+                    st.k.saturating_sub(k0),
+                    s.dt,
+                    r.id,
+                    truth::pose(p),
+                    Some(st),
+                    vy,
+                ),
             );
         }
         if let Some(plan) = plans.get(&r.id) {
@@ -643,28 +662,19 @@ async fn record_loop(
     let n_rec = truth_at.len().saturating_sub(1);
     sc.duration = n_rec as f64 * s.dt;
     let ids: Vec<u32> = s.robots.iter().map(|r| r.id).collect();
+    let mut stream = g
+        .truth_log
+        .stream(&ids, epoch_us + k0 * dt_us, dt_us, n_rec as u64);
+    let mut poses = truth::tick_poses(&mut stream, &ids, &truth_at);
+    let final_states = poses.pop().unwrap_or_default();
     let mut records = Vec::new();
-    for (k, snap) in truth_at.iter().enumerate().take(n_rec) {
-        for r in &s.robots {
-            let Some(p) = snap.get(&r.id) else { continue };
-            let st = g.status.get(&(r.id, k0 + k as u64));
-            let vy = g
-                .lateral
-                .get(&(r.id, k0 + k as u64))
-                .copied()
-                .unwrap_or(0.0);
-            records.push(tick_record(k as u64, s.dt, r.id, *p, st, vy));
+    for (k, at) in poses.into_iter().enumerate() {
+        for (id, x) in at {
+            let st = g.status.get(&(id, k0 + k as u64));
+            let vy = g.lateral.get(&(id, k0 + k as u64)).copied().unwrap_or(0.0);
+            records.push(tick_record(k as u64, s.dt, id, x, st, vy));
         }
     }
-    let final_states: Vec<(u32, State)> = truth_at
-        .last()
-        .map(|snap| {
-            s.robots
-                .iter()
-                .filter_map(|r| snap.get(&r.id).map(|p| (r.id, [p.x, p.y, p.theta])))
-                .collect()
-        })
-        .unwrap_or_default();
     let mut sizes = g.plan_bytes.clone();
     sizes.sort_unstable();
     let mut lat: Vec<f64> = g.plan_latency_us.iter().map(|&u| u as f64 / 1e3).collect();
@@ -703,6 +713,7 @@ async fn record_loop(
         neighbour_latency_ms,
         agents,
         counters,
+        truth_rate_hz: stream.rate_hz.clone(),
     };
     Ok((
         SimResult {
@@ -711,6 +722,7 @@ async fn record_loop(
             final_states,
             warm_starts: Vec::new(),
             plans: g.plan_log.samples(k0, n_rec as u64, &ids),
+            truth: Some(stream),
         },
         figures,
     ))

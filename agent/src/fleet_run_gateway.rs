@@ -67,6 +67,8 @@ path = {pty:?}
 # model has no actuator lag, and what lag there is must fit in the agent's real-time
 # margin (see `agent --realtime-margin`).
 wheel_time_constant = 0.01
+# The true pose at 50 Hz: the recorder's continuous-time check samples it.
+truth_rate = 50.0
 disturbance = [{d0:?}, {d1:?}, {d2:?}]
 dt = {dt:?}
 seed = {seed}

@@ -193,8 +193,21 @@ fn dist2(a: &State, b: &[f64]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
-/// Evaluates `records` (ordered by tick; any robot order) plus the final true states.
+/// Evaluates `records` (ordered by tick; any robot order) plus the final true states,
+/// in continuous time on the [`arcs`] rebuilt from them.
 pub fn evaluate(s: &Scenario, records: &[TickRecord], final_states: &[(u32, State)]) -> Metrics {
+    evaluate_on(s, records, final_states, &arcs(s, records, final_states))
+}
+
+/// [`evaluate`] with the continuous-time figures (separation, clearance, workspace,
+/// connectivity) taken on `arcs`, the motion between samples as measured (`fleet run`'s
+/// truth stream, [`crate::sim::TruthStream`]) or rebuilt ([`arcs`]).
+pub fn evaluate_on(
+    s: &Scenario,
+    records: &[TickRecord],
+    final_states: &[(u32, State)],
+    arcs: &std::collections::BTreeMap<u32, Vec<Option<State>>>,
+) -> Metrics {
     let mut robots = Vec::with_capacity(s.robots.len());
     let mut min_obstacle_clearance_samples = f64::INFINITY;
     let mut max_input_violation: f64 = 0.0;
@@ -271,8 +284,7 @@ pub fn evaluate(s: &Scenario, records: &[TickRecord], final_states: &[(u32, Stat
         None
     };
     let fallback_ticks = robots.iter().map(|r| r.fallback_ticks).sum();
-    let arcs = arcs(s, records, final_states);
-    let c = continuous(s, &arcs);
+    let c = continuous(s, arcs);
     let max_connectivity_distance = s.connectivity.as_ref().map(|cn| {
         let mut worst: f64 = 0.0;
         for p in &cn.pairs {

@@ -329,6 +329,13 @@ pub fn table_with_baselines(
             .is_none_or(|d| d >= s.d_safe - 1e-9)),
         metres(f.min_obstacle_clearance_samples).trim()
     );
+    if let Some(hz) = f.truth_rate_hz {
+        let _ = writeln!(
+            o,
+            "continuous time         the truth stream, {hz:.1} Hz (slowest robot), on a {:.0} ms grid",
+            1e3 * s.dt / crate::metrics::ARC_POINTS as f64
+        );
+    }
     let _ = writeln!(
         o,
         "input bounds            {:>9}  {}",

@@ -93,6 +93,22 @@ pub struct SimResult {
     /// The Stage-2 plan of every record, in the records' order (`fleet run`: the plans
     /// the recorder received, at most one per record).
     pub plans: Vec<PlanSample>,
+    /// `fleet run` / `fleet record`: the true motion between the ticks as measured (the
+    /// `truth` stream), which the continuous-time figures then use instead of the arcs
+    /// rebuilt from the inputs; `None` from the simulator, whose inputs are the truth.
+    pub truth: Option<TruthStream>,
+}
+
+/// Each robot's true pose between the ticks as a pose stream measured it
+/// (`crate::fleet_run`: the loopback simulators' `truth`, 50 Hz by default).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TruthStream {
+    /// Per robot id, its pose on the grid t = j·dt/`metrics::ARC_POINTS` of the
+    /// continuous-time check (`metrics::arcs` has the same shape), the tick samples
+    /// included; `None` where the stream has none.
+    pub arcs: std::collections::BTreeMap<u32, Vec<Option<State>>>,
+    /// Per robot: poses received per second of the recorded run.
+    pub rate_hz: Vec<(u32, f64)>,
 }
 
 /// Simulator options.
@@ -357,6 +373,7 @@ pub fn run(s: &Scenario, opts: SimOptions) -> Result<SimResult, ConfigError> {
         final_states: s.robots.iter().map(|r| r.id).zip(x).collect(),
         warm_starts,
         plans,
+        truth: None,
     })
 }
 

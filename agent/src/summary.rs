@@ -19,6 +19,7 @@
 //!     "fallback_ticks": 0,                     // robot-ticks that fell back
 //!     "solve_budget_ms": 100.0, "over_budget_ticks": 0,  // Stage 1 + 2 over the budget
 //!     "max_connectivity_distance": 1.42,       // only with `connectivity` pairs
+//!     "truth_rate_hz": 50.0,                   // fleet run / record only: see below
 //!     "solve_time_ms": { "stage1": { "median", "p99", "max" } | null,
 //!                        "stage2": {...}, "total": {...} },
 //!     "all_reached": true, "safe": true
@@ -33,7 +34,11 @@
 //! time after which the robot stays within `goal_tolerance` of its goal position through
 //! the final state; `null` if it never does. Cost is Σ over ticks of
 //! ‖x − x_g‖²_Q + ‖u‖²_R on true states and applied inputs. Distances and clearances are
-//! taken at every sample including the final one. JSON has no ∞: figures that are
+//! taken at every sample including the final one; the continuous-time ones on the grid
+//! of [`metrics::arcs`] (10 points a period): in `fleet sim` the arcs integrate the applied
+//! input between samples, in `fleet run` / `fleet record` they are the recorded truth
+//! stream interpolated onto that grid (`truth_rate_hz`: the slowest robot's poses per
+//! second; [`crate::sim::TruthStream`]). JSON has no ∞: figures that are
 //! infinite (no pair, no obstacle) are `null`. Solve-time quantiles are nearest rank
 //! over every robot-tick ([`crate::metrics::Quantiles`]); `total` is Stage 1 + Stage 2 of
 //! the same robot-tick.
@@ -45,6 +50,7 @@ use crate::metrics::{self, Metrics};
 use crate::scenario::{ControllerKind, Scenario};
 use crate::sim::SimResult;
 use crate::trace::tick_time;
+use tubefleet_mpc::model::State;
 use tubefleet_mpc::TickStatus;
 
 /// Per-robot entry of `summary.json`.
@@ -108,6 +114,11 @@ pub struct FleetSummary {
     /// \[m\]; absent without pairs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_connectivity_distance: Option<f64>,
+    /// `fleet run` / `fleet record`: the continuous-time figures above come from the
+    /// recorded truth stream, at this many poses per second of the slowest robot
+    /// \[Hz\]; absent from `fleet sim` (its arcs integrate the applied inputs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth_rate_hz: Option<f64>,
     /// Solve-time quantiles \[ms\].
     pub solve_time_ms: SolveTimes,
     /// Every robot arrived.
@@ -182,10 +193,20 @@ impl PairSeries {
     }
 }
 
+/// Each robot's motion between the samples on the grid of [`metrics::arcs`]: the
+/// measured one of a run that recorded a truth stream ([`SimResult::truth`]), else the
+/// arcs rebuilt from the samples and inputs.
+pub fn continuous_arcs(res: &SimResult) -> std::collections::BTreeMap<u32, Vec<Option<State>>> {
+    match &res.truth {
+        Some(t) => t.arcs.clone(),
+        None => metrics::arcs(&res.scenario, &res.records, &res.final_states),
+    }
+}
+
 /// Every robot pair's distance over time, in continuous time: on the grid of
-/// [`metrics::arcs`] ([`metrics::ARC_POINTS`] points a period).
+/// [`metrics::arcs`] ([`metrics::ARC_POINTS`] points a period; [`continuous_arcs`]).
 pub fn pair_distances(res: &SimResult) -> Vec<PairSeries> {
-    let arcs = metrics::arcs(&res.scenario, &res.records, &res.final_states);
+    let arcs = continuous_arcs(res);
     let h = res.scenario.dt / metrics::ARC_POINTS as f64;
     let ids: Vec<u32> = res.scenario.robots.iter().map(|r| r.id).collect();
     let mut out = Vec::new();
@@ -221,7 +242,7 @@ impl Summary {
     /// The summary of a run, with its metrics.
     pub fn new(res: &SimResult) -> (Self, Metrics) {
         let s = &res.scenario;
-        let m = metrics::evaluate(s, &res.records, &res.final_states);
+        let m = metrics::evaluate_on(s, &res.records, &res.final_states, &continuous_arcs(res));
         let closest_pair = pair_distances(res)
             .iter()
             .filter_map(|p| p.min().map(|(t, d)| (p.robots, t, d)))
@@ -280,6 +301,10 @@ impl Summary {
                 solve_budget_ms: s.solve_budget() * 1e3,
                 over_budget_ticks: crate::realtime::over_budget_ticks(s, &res.records),
                 max_connectivity_distance: m.max_connectivity_distance,
+                truth_rate_hz: res
+                    .truth
+                    .as_ref()
+                    .and_then(|t| t.rate_hz.iter().map(|r| r.1).min_by(f64::total_cmp)),
                 solve_time_ms: SolveTimes::of(&res.records),
                 all_reached: m.all_reached(),
                 safe: violations.is_empty(),

@@ -26,7 +26,8 @@ pub fn init_logging() {
 
 /// Runs the gateway for `cfg` on Zenoh until Ctrl-C. With `loopback`, first starts the
 /// simulator (on a pseudo-terminal for a serial transport, on the in-memory CAN bus for a
-/// CAN transport) and publishes its true pose on `truth`.
+/// CAN transport) and publishes its true pose on `truth` (`[loopback] truth_rate`, default
+/// 50 Hz).
 ///
 /// # Errors
 /// A transport that cannot be created (SocketCAN interface missing), a simulator that cannot
@@ -137,11 +138,9 @@ pub async fn serve(
         let snap = s.snapshot.clone();
         let session = session.clone();
         let (fleet, robot) = (cfg.fleet.clone(), cfg.robot);
+        let period = Duration::from_secs_f64(1.0 / cfg.loopback.truth_rate);
         tokio::spawn(async move {
-            if let Err(e) =
-                zenoh_io::publish_truth(&session, &fleet, robot, snap, Duration::from_millis(20))
-                    .await
-            {
+            if let Err(e) = zenoh_io::publish_truth(&session, &fleet, robot, snap, period).await {
                 tracing::error!("truth publisher: {e}");
             }
         });

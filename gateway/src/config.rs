@@ -42,6 +42,8 @@
 //! wheel_time_constant = 0.03     # [s] first-order wheel response; default 0.03
 //! firmware_timeout = 0.25        # [s] firmware watchdog; default 0.25
 //! firmware_period = 0.01         # [s] encoder report period; default 0.01
+//! truth_rate = 50.0              # [Hz] true pose on `truth` (at most one per firmware
+//!                                # period); default 50
 //! max_wheel_speed = 100.0        # [rad/s] firmware rejects faster commands; default 100
 //! disturbance = [0.0, 0.0, 0.0]  # w̄; each component uniform in [−w̄, w̄] per period dt
 //! dt = 0.2                       # [s] disturbance period h; default 0.2
@@ -265,6 +267,11 @@ pub struct LoopbackConfig {
     /// Encoder report period [s].
     #[serde(default = "d_fw_period")]
     pub firmware_period: f64,
+    /// How often the true pose is published on `truth` [Hz] (at most once per firmware
+    /// period, when the simulator's state is new): what `fleet run`'s continuous-time
+    /// check samples.
+    #[serde(default = "d_truth_rate")]
+    pub truth_rate: f64,
     /// Fastest accepted wheel command [rad/s].
     #[serde(default = "d_max_wheel")]
     pub max_wheel_speed: f64,
@@ -303,6 +310,7 @@ impl Default for LoopbackConfig {
             wheel_time_constant: d_tau(),
             firmware_timeout: d_fw_timeout(),
             firmware_period: d_fw_period(),
+            truth_rate: d_truth_rate(),
             max_wheel_speed: d_max_wheel(),
             disturbance: [0.0; 3],
             dt: d_dt(),
@@ -321,6 +329,9 @@ fn d_fw_timeout() -> f64 {
 }
 fn d_fw_period() -> f64 {
     0.01
+}
+fn d_truth_rate() -> f64 {
+    50.0
 }
 fn d_max_wheel() -> f64 {
     100.0
@@ -617,6 +628,7 @@ impl Config {
         positive("loopback.wheel_time_constant", lb.wheel_time_constant)?;
         positive("loopback.firmware_timeout", lb.firmware_timeout)?;
         positive("loopback.firmware_period", lb.firmware_period)?;
+        positive("loopback.truth_rate", lb.truth_rate)?;
         positive("loopback.max_wheel_speed", lb.max_wheel_speed)?;
         positive("loopback.dt", lb.dt)?;
         if lb.disturbance.iter().any(|w| !w.is_finite() || *w < 0.0) {

@@ -186,7 +186,12 @@ pub async fn bridge_safety(
     }
 }
 
-/// Publishes the loopback simulator's true pose on `truth` every `period`.
+/// Publishes the loopback simulator's true pose on `truth` about every `period`: the first
+/// new snapshot at least ¾ of `period` after the last one published (the simulator makes
+/// one per firmware period, so 20 ms at the default 10 ms firmware period gives every
+/// other one, and a period shorter than the firmware's gives each). Each message is
+/// stamped when its snapshot is taken, within the scheduling latency: the recorder of
+/// `fleet run` interpolates between these stamps.
 ///
 /// # Errors
 /// [`ZenohError`] if the declaration fails.
@@ -201,12 +206,17 @@ pub async fn publish_truth(
         .declare_publisher(proto::keys::truth(fleet, robot))
         .await
         .map_err(|e| ZenohError::Session(e.to_string()))?;
-    let mut tick = tokio::time::interval(period);
+    let spacing = period.mul_f64(0.75);
+    let mut last: Option<tokio::time::Instant> = None;
     loop {
-        tick.tick().await;
-        if snap.has_changed().is_err() {
+        if snap.changed().await.is_err() {
             return Ok(());
         }
+        let now = tokio::time::Instant::now();
+        if last.is_some_and(|l| now.duration_since(l) < spacing) {
+            continue;
+        }
+        last = Some(now);
         let s = *snap.borrow_and_update();
         let t = proto::Truth {
             robot,

@@ -65,6 +65,7 @@ fn errors_name_the_key() {
             "limits.angular.min_acceleration",
         ),
         (format!("{GOOD}\n[loopback]\ndisturbance = [0.1, -1.0, 0.0]\n"), "loopback.disturbance"),
+        (format!("{GOOD}\n[loopback]\ntruth_rate = 0.0\n"), "loopback.truth_rate"),
         (format!("{GOOD}\n[loopback]\nodrive_fault = {{ axis = 2, code = 32, after = 1.0 }}\n"), "loopback.odrive_fault.axis"),
         (format!("{GOOD}\n[loopback]\nodrive_fault = {{ axis = 0, code = 0, after = 1.0 }}\n"), "loopback.odrive_fault.code"),
         (format!("{GOOD}\n[loopback]\nodrive_fault = {{ axis = 0, code = 32, after = -1.0 }}\n"), "loopback.odrive_fault.after"),

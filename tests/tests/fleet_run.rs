@@ -24,8 +24,9 @@ fn pids(out: &Path) -> Value {
 }
 
 /// Separation and clearance of the true poses at the ticks. `fleet run`'s continuous-time
-/// figures rebuild each arc from the commanded input at 5 Hz, which is not what the wheels
-/// did (a killed agent's last command, the wheels' lag): its verdict is printed and kept in
+/// figures are measured between the ticks on the simulators' truth stream (50 Hz), where
+/// real time (the wheels' lag, late poses and commands) can still cut into the margins
+/// (the open part of the controller-redesign issue): its verdict is printed and kept in
 /// summary.json, but a test judges the sampled truth, what the controller guarantees.
 fn assert_safe(summary: &Value) {
     let f = &summary["fleet"];
@@ -103,6 +104,26 @@ fn the_paper_scenario_arrives_over_zenoh_with_every_check_on_true_states() {
             "agent {}: {l}",
             l[0]
         );
+    }
+    // The truth stream: every simulator published at least 45 true poses a second of the
+    // run (50 by default) and the recorder kept them all; the continuous-time minima come
+    // from it, on a grid that holds the tick samples, so they are at most the sampled ones.
+    let rates = net["truth_rate_hz"].as_array().expect("truth rates");
+    assert_eq!(rates.len(), 4, "{rates:?}");
+    for r in rates {
+        let hz = r[1].as_f64().unwrap_or(0.0);
+        assert!(hz >= 45.0, "robot {}: truth at {hz} Hz", r[0]);
+    }
+    let f = &summary["fleet"];
+    let hz = f["truth_rate_hz"].as_f64().expect("truth_rate_hz");
+    assert!(hz >= 45.0, "summary: truth at {hz} Hz");
+    for (cont, at_samples) in [
+        ("min_pairwise_distance", "min_pairwise_distance_samples"),
+        ("min_obstacle_clearance", "min_obstacle_clearance_samples"),
+    ] {
+        let c = f[cont].as_f64().expect(cont);
+        let s = f[at_samples].as_f64().expect(at_samples);
+        assert!(c <= s, "{cont} {c} m > {at_samples} {s} m");
     }
     for f in ["trajectories.svg", "distances.svg", "solve_times.svg"] {
         assert!(out.join(f).exists(), "{f}");

@@ -1,5 +1,6 @@
 //! `loopback`: the loopback simulator on its own. Creates a pseudo-terminal, prints its
-//! path on stdout (one line), and publishes the true pose on Zenoh `truth` until Ctrl-C.
+//! path on stdout (one line), and publishes the true pose on Zenoh `truth` until Ctrl-C,
+//! `[loopback] truth_rate` times a second (default 50).
 //! Point a `gateway --port PATH` at it.
 
 use std::path::PathBuf;
@@ -61,7 +62,7 @@ async fn main() -> Result<(), BoxError> {
         &cfg.fleet,
         cfg.robot,
         sim.snapshot.clone(),
-        Duration::from_millis(20),
+        Duration::from_secs_f64(1.0 / cfg.loopback.truth_rate),
     );
     tokio::select! {
         r = truth => r?,
