@@ -15,9 +15,9 @@
 //! tubefleet's, each row labelled `paper` or `tubefleet`: this run's, and with `fleet sim`
 //! the same file under the single-stage DMPC baseline ("on the same omni model"; the
 //! paper's PDMPC [9] is quoted, not rebuilt: the paper does not describe it enough to).
-//! Each row gives each robot's cost J_i (here Σ over the run's ticks of ‖x − x_g‖²_Q + ‖u‖²_R on the
-//! true states and applied inputs, `summary.json`'s `cost`) and the mean solve time of one
-//! input step (Stage 1 + Stage 2 of a robot-tick). The paper does not say over which
+//! Each row gives each robot's cost J_i (here Σ over the run's ticks of
+//! ‖x − x_g‖²_Q + ‖u‖²_R on the true states and applied inputs, `summary.json`'s `cost`)
+//! and the mean solve time of one input step (Stage 1 + Stage 2 of a robot-tick). The paper does not say over which
 //! horizon or with which goals its J_i is summed, and its poses are those of its reference
 //! [9], which it does not give (ours: `deploy/scenarios/README.md`), so the costs are not
 //! comparable figure for figure; its times are MATLAB + IPOPT on a laptop.
