@@ -58,6 +58,10 @@
 //!   of the plan its partner planned against. The shifted plan keeps the rows of
 //!   cooperative and late neighbours by construction, so this happens only before an
 //!   obstacle-role neighbour (a silent or gone robot) or within the brake's 1 mm rounding.
+//! - The obstacle guard on DI-DTMPC's applied input (`Controller::clear_arc`) slows a
+//!   robot whose command's arc would cut into an obstacle's margin: it then falls behind
+//!   its nominal by more than r_p. It acts only near obstacles; the connectivity files
+//!   have none.
 //! - A partner that is silent or gone (obstacle role): the cones use the point where it
 //!   is held, assuming it stands there; a robot that lost its tracking
 //!   (`Controller::tracking_lost`) publishes a plan at its measured state. Each is
