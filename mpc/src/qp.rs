@@ -388,23 +388,7 @@ mod tests {
                 soc3: 1,
             },
         );
-        let fill = |qp: &mut SparseQp, xmax: f64| {
-            let a = qp.begin();
-            a.p[0] = 1.0;
-            a.p[1] = 1.0;
-            a.q[0] = -1.0;
-            a.q[1] = -1.0;
-            a.a(0, 0, 1.0);
-            a.a(0, 1, 1.0);
-            a.b[0] = 1.0;
-            a.a(1, 0, 1.0);
-            a.b[1] = xmax;
-            // SOC rows: s = b − A z = (2, x, y).
-            a.b[2] = 2.0;
-            a.a(3, 0, -1.0);
-            a.a(4, 1, -1.0);
-        };
-        fill(&mut qp, 0.3);
+        fill_bounded(&mut qp, 0.3);
         assert_eq!(qp.solve().ok(), Some(QpStatus::Solved));
         assert!(
             (qp.z[0] - 0.3).abs() < 1e-6 && (qp.z[1] - 0.7).abs() < 1e-6,
@@ -412,7 +396,7 @@ mod tests {
             qp.z
         );
         // Relax the bound: the inactive row keeps its entries, with a moderate b.
-        fill(&mut qp, 10.0);
+        fill_bounded(&mut qp, 10.0);
         assert_eq!(qp.solve().ok(), Some(QpStatus::Solved));
         assert!(
             (qp.z[0] - 0.5).abs() < 1e-6 && (qp.z[1] - 0.5).abs() < 1e-6,
@@ -454,6 +438,11 @@ mod tests {
     }
 
     fn fill(qp: &mut SparseQp) {
+        fill_bounded(qp, 0.3);
+    }
+
+    /// The small QP's data, with the bound x ≤ `xmax`.
+    fn fill_bounded(qp: &mut SparseQp, xmax: f64) {
         let a = qp.begin();
         a.p[0] = 1.0;
         a.p[1] = 1.0;
@@ -463,7 +452,8 @@ mod tests {
         a.a(0, 1, 1.0);
         a.b[0] = 1.0;
         a.a(1, 0, 1.0);
-        a.b[1] = 0.3;
+        a.b[1] = xmax;
+        // SOC rows: s = b − A z = (2, x, y).
         a.b[2] = 2.0;
         a.a(3, 0, -1.0);
         a.a(4, 1, -1.0);
