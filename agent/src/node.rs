@@ -553,6 +553,9 @@ pub async fn run(
                 k,
                 ?reason,
                 slack = out.stage2.max_slack,
+                slack_step = out.stage2.max_slack_step,
+                violation = out.stage2.rollout_violation,
+                x = ?x_est,
                 "tick fell back to the shifted previous plan"
             );
         }

@@ -58,8 +58,9 @@ pub fn realtime_scenario(s: &Scenario, margin: f64) -> Scenario {
 /// The controller configuration of an agent with real-time margin `margin` [m]: the
 /// clearances of [`realtime_scenario`], and no tolerance for plans that cut into the
 /// margins — a robot that the real-time mismatch has put inside them gets rows relaxed
-/// to where it is (`Ocp::obstacle_radius`, `Controller::obstacle_clearance`), by at most
-/// the margin, instead, so the margin is kept whole.
+/// to where it is (`Ocp::obstacle_radius`, `Controller::obstacle_clearance`): by the
+/// margin at most for a whole plan, deeper only for its first steps, after which the
+/// plan has to leave at a walking pace.
 ///
 /// # Errors
 /// [`ConfigError`] naming the key when the grown clearances leave no usable

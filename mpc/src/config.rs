@@ -325,9 +325,11 @@ impl ControllerConfigBuilder {
         /// Upper bound on coupled neighbours per tick; fixes the QP's row count.
         max_neighbours: usize;
         /// How far \[m\] an obstacle or workspace constraint may be relaxed towards a
-        /// robot that finds itself inside it. `None` (lock step): the tube radius r_p, so
-        /// the nominal still keeps d_safe itself. A networked agent: its real-time
-        /// margin, what real time may eat.
+        /// robot that finds itself inside it for a whole plan; a robot deeper than that
+        /// gets a relaxation to where it is for the first steps only, the plan has to
+        /// climb back out (`Ocp::obstacle_radius`). `None` (lock step): the tube radius
+        /// r_p, so the nominal still keeps d_safe itself. A networked agent: its
+        /// real-time margin, what real time may eat.
         relaxable: Option<f64>;
         /// Where Stage 2's SQP starts (`stage2_init`).
         stage2_init: Stage2Init;

@@ -248,3 +248,59 @@ fn a_robot_inside_the_margin_may_leave_but_not_come_nearer() {
     assert!(reach(&[0.4, 6.0, 0.0]) < 0.13);
     assert!(reach(&inward) >= 0.13 - 1e-12, "{inward:?}");
 }
+
+/// A robot that real time has put deep inside its margin beside an obstacle, facing it:
+/// 20 mm inside the agent's d_safe + margin (the agent's configuration: clearances grown
+/// by its real-time margin, relaxations beyond that margin only for a few steps). It
+/// plans at once, turns away and leaves, never nearer than it was. With the relaxation
+/// capped at the margin every solve of such a robot needed a slack, and it fell back
+/// tick after tick where it stood.
+#[test]
+fn a_robot_pushed_deep_inside_its_margin_plans_its_way_out() {
+    let margin = 0.015;
+    let cfg = ControllerConfig::builder()
+        .obstacles(vec![Obstacle {
+            center: [0.9, 0.9],
+            radius: 0.1,
+        }])
+        .d_safe(0.05 + margin)
+        .g_min(0.25 + 2.0 * margin)
+        .relaxable(Some(margin))
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut c = Controller::new(&cfg, 1, [1.8, 1.8, std::f64::consts::FRAC_PI_4])
+        .unwrap_or_else(|e| panic!("{e}"));
+    let clearance = |x: &State| (x[0] - 0.9).hypot(x[1] - 0.9) - 0.1;
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    // 45 mm from the disc, facing its centre.
+    let mut x: State = [
+        0.9 - 0.145 * s,
+        0.9 - 0.145 * s,
+        std::f64::consts::FRAC_PI_4,
+    ];
+    let start = clearance(&x);
+    let mut fallbacks = Vec::new();
+    let mut nearest = start;
+    for k in 0..25 {
+        let out = c.step(k, &x, &[]);
+        if let TickStatus::Fallback(r) = out.status {
+            fallbacks.push((k, r));
+        }
+        let (dt, model, integ) = (c.cfg.dt, c.cfg.model, c.cfg.integrator);
+        for f in 1..=10 {
+            let y = model.step(&x, &out.u, dt * f64::from(f) / 10.0, integ);
+            nearest = nearest.min(clearance(&y));
+        }
+        x = model.step(&x, &out.u, dt, integ);
+    }
+    assert!(fallbacks.is_empty(), "fell back: {fallbacks:?}");
+    assert!(
+        nearest >= start - 1e-3,
+        "came nearer: {nearest} from {start}"
+    );
+    assert!(
+        clearance(&x) >= 0.05 + margin,
+        "did not leave: {}",
+        clearance(&x)
+    );
+}

@@ -116,11 +116,10 @@ const RH_WEIGHT: f64 = 0.0;
 /// Largest rotation of a cooperative separating plane [rad] (see `Controller::tilt`).
 const PLANE_TILT_MAX: f64 = 0.7;
 /// How fast [m per step] a relaxed obstacle-role clearance grows back to the full one
-/// (see `Controller::obstacle_clearance`): 0.1 m/s, a fifth of the top speed.
-const ESCAPE_RATE: f64 = 0.02;
-/// Steps before that growth starts: time to turn away first (a half turn at the
-/// tightened turn rate takes about four steps).
-const ESCAPE_AFTER: usize = 4;
+/// (see `Controller::obstacle_clearance`), and after how many steps: those of a relaxed
+/// obstacle ([`crate::ocp::RECOVER_RATE`], [`crate::ocp::RECOVER_AFTER`]).
+const ESCAPE_RATE: f64 = crate::ocp::RECOVER_RATE;
+const ESCAPE_AFTER: usize = crate::ocp::RECOVER_AFTER;
 /// How far [m] a fallback plan may cross a neighbour row before it brakes (rounding).
 const BRAKE_TOL: f64 = 1e-3;
 

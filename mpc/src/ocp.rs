@@ -56,6 +56,13 @@ pub const ROLLOUT_TOL: f64 = 1e-3;
 /// start [m]: the linearisation buffer plus 1 mm, so that the anchor itself is feasible.
 /// See [`Ocp::obstacle_radius`].
 pub const RELAX_GAP: f64 = LIN_BUFFER + 1e-3;
+/// Steps a relaxation beyond `OcpSpec::relaxable` holds before it grows back (see
+/// [`Ocp::obstacle_radius`]): time to turn away first (a half turn at the tightened turn
+/// rate takes about four steps).
+pub const RECOVER_AFTER: usize = 4;
+/// How fast [m per step] such a relaxation grows back: 0.1 m/s, a fifth of the paper's
+/// top speed.
+pub const RECOVER_RATE: f64 = 0.02;
 /// Trust region of one SQP iteration on (v, ω, v_y) around the linearisation point: keeps
 /// the linearisation error of the nonlinear rollout small (real-time iteration).
 pub const TRUST: [f64; 3] = [0.5, 3.0, 0.5];
@@ -564,7 +571,7 @@ impl Ocp {
             // Local constraints as half-planes nᵀp ≤ rhs at the iterate, with their margin.
             self.local.clear();
             for &(c, r) in sp.obstacles.iter().chain(d.discs) {
-                let r_eff = Self::obstacle_radius(sp, d, c, r);
+                let r_eff = Self::obstacle_radius(sp, d, k, c, r);
                 let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
                 let dist = dx.hypot(dy);
                 // The tangent half-plane of the disc at the iterate (conservative).
@@ -585,7 +592,7 @@ impl Ocp {
             for c in 0..2 {
                 let mut e = [0.0; 2];
                 e[c] = 1.0;
-                let [lo, hi] = Self::workspace_bounds(sp, d, c);
+                let [lo, hi] = Self::workspace_bounds(sp, d, k, c);
                 self.local.push((hi - p[c], LocalRow::on_point(e, hi)));
                 e[c] = -1.0;
                 self.local.push((p[c] - lo, LocalRow::on_point(e, -lo)));

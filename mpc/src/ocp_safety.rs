@@ -3,30 +3,55 @@
 //! of an iterate (samples and the arcs between them, [`crate::arc`]) that decides whether
 //! an SQP step is accepted. The transcription into QP rows is in [`super`].
 
-use super::{Kind, LocalRow, Ocp, OcpData, OcpSpec, ARC_NEAR, RELAX_GAP, ROLLOUT_TOL};
+use super::{
+    Kind, LocalRow, Ocp, OcpData, OcpSpec, ARC_NEAR, RECOVER_AFTER, RECOVER_RATE, RELAX_GAP,
+    ROLLOUT_TOL,
+};
 use crate::arc;
 use crate::model::{Input, State};
 
 impl Ocp {
-    /// The radius an obstacle disc of tightened radius `r` has in this solve: `r`, or,
-    /// when even the best start (the anchor moved outwards by [`Ocp::start_freedom`])
-    /// is inside it, that start's distance less [`RELAX_GAP`]. A real robot lands
-    /// inside its tightened sets now and then (a late command, a loaded CPU); with the
-    /// full radius every solve would need slack, every tick would fall back, and a
-    /// braked robot would stay stuck there. Relaxed, the plan may not come nearer than
-    /// the robot's tube already is, and moves out as the cost wants.
-    /// By at most [`OcpSpec::relaxable`] (the agent's real-time margin; the tube radius
-    /// in lock step): each tick's relaxation starts from where the robot is, so
-    /// tracking errors could otherwise ratchet it in, a few millimetres a tick. Beyond
-    /// that the solve needs slack and the tick falls back.
-    pub(super) fn obstacle_radius(sp: &OcpSpec, d: &OcpData<'_>, c: [f64; 2], r: f64) -> f64 {
+    /// The radius an obstacle disc of tightened radius `r` has at step `k` of this
+    /// solve: `r`, or, when even the best start (the anchor moved outwards by
+    /// [`Ocp::start_freedom`]) is inside it, that start's distance less [`RELAX_GAP`]. A
+    /// real robot lands inside its tightened sets now and then (a late command, a loaded
+    /// CPU); with the full radius every solve would need slack, every tick would fall
+    /// back, and a braked robot would stay stuck there. Relaxed, the plan may not come
+    /// nearer than the robot's tube already is, and moves out as the cost wants.
+    ///
+    /// Within [`OcpSpec::relaxable`] of `r` (the agent's real-time margin; the tube
+    /// radius in lock step) the relaxed radius holds for the whole horizon. A robot
+    /// deeper than that (real time put it there) gets the relaxed radius only for the
+    /// first [`RECOVER_AFTER`] steps (time to turn away), after which the radius grows
+    /// back by [`RECOVER_RATE`] a step to r − `relaxable`: the plan has to leave, so
+    /// that tracking errors cannot ratchet it in tick after tick. Capping the
+    /// relaxation there instead left every solve of such a robot infeasible: it fell
+    /// back tick after tick, held beside the obstacle while the loopback's wheel noise
+    /// carried it deeper (a netns run at 20 % loss: 293 of 300 ticks, clearance 0.028 m).
+    pub(super) fn obstacle_radius(
+        sp: &OcpSpec,
+        d: &OcpData<'_>,
+        k: usize,
+        c: [f64; 2],
+        r: f64,
+    ) -> f64 {
         let now =
             (d.anchor[0] - c[0]).hypot(d.anchor[1] - c[1]) + Self::start_freedom(sp) - RELAX_GAP;
-        if now.is_finite() {
-            r.min(now).max(r - sp.relaxable.max(0.0))
-        } else {
-            r
+        if !now.is_finite() {
+            return r;
         }
+        let cap = r - sp.relaxable.max(0.0);
+        if now >= cap {
+            r.min(now)
+        } else {
+            cap.min(now + Self::recovery(k))
+        }
+    }
+
+    /// How far [m] a relaxation beyond `relaxable` has grown back by step `k`
+    /// ([`Ocp::obstacle_radius`]).
+    fn recovery(k: usize) -> f64 {
+        RECOVER_RATE * k.saturating_sub(RECOVER_AFTER) as f64
     }
 
     /// The arc of period `j` (from `xs[j]` under `us[j]`) against an obstacle disc
@@ -73,18 +98,28 @@ impl Ocp {
         Some((nd - r, row))
     }
 
-    /// The tightened workspace interval of coordinate `c` in this solve, widened to
-    /// the anchor (plus [`RELAX_GAP`]) when the anchor is outside it; see
-    /// [`Ocp::obstacle_radius`].
-    pub(super) fn workspace_bounds(sp: &OcpSpec, d: &OcpData<'_>, c: usize) -> [f64; 2] {
+    /// The tightened workspace interval of coordinate `c` at step `k` of this solve,
+    /// widened to the anchor (plus [`RELAX_GAP`]) when the anchor is outside it, and
+    /// beyond `relaxable` only for a while, as [`Ocp::obstacle_radius`].
+    pub(super) fn workspace_bounds(sp: &OcpSpec, d: &OcpData<'_>, k: usize, c: usize) -> [f64; 2] {
         let (lo, hi) = (sp.workspace[0][c], sp.workspace[1][c]);
         let (a, m) = (d.anchor[c], sp.relaxable.max(0.0));
         let gap = RELAX_GAP - Self::start_freedom(sp);
-        if a.is_finite() {
-            [lo.min(a - gap).max(lo - m), hi.max(a + gap).min(hi + m)]
-        } else {
-            [lo, hi]
+        if !a.is_finite() {
+            return [lo, hi];
         }
+        let back = Self::recovery(k);
+        let low = if a - gap >= lo - m {
+            lo.min(a - gap)
+        } else {
+            (lo - m).min(a - gap + back)
+        };
+        let high = if a + gap <= hi + m {
+            hi.max(a + gap)
+        } else {
+            (hi + m).max(a + gap - back)
+        };
+        [low, high]
     }
 
     /// How far the nominal start may be from the anchor: the tube radius r_p in Stage 2
@@ -122,7 +157,7 @@ impl Ocp {
                 return (f64::INFINITY, k as u32);
             }
             for &(c, r) in sp.obstacles.iter().chain(d.discs) {
-                let r = Self::obstacle_radius(sp, d, c, r);
+                let r = Self::obstacle_radius(sp, d, k, c, r);
                 let db = (p[0] - c[0]).hypot(p[1] - c[1]);
                 v = v.max(r - db);
                 if k >= 1 {
@@ -137,7 +172,7 @@ impl Ocp {
                 }
             }
             for c in 0..2 {
-                let [lo, hi] = Self::workspace_bounds(sp, d, c);
+                let [lo, hi] = Self::workspace_bounds(sp, d, k, c);
                 v = v.max(p[c] - hi).max(lo - p[c]);
             }
             // Obstacles and the workspace get no tolerance: the true state is within H

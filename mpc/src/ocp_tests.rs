@@ -69,25 +69,50 @@ fn obstacles_get_no_rollout_tolerance_neighbour_rows_do() {
 
 /// In Stage 2 the start may move r_p from the anchor, so an anchor up to r_p inside
 /// a tightened disc (where lock step leaves a true state) relaxes nothing, and
-/// deeper ones only by what the start cannot make up, within `relaxable`.
+/// deeper ones only by what the start cannot make up; beyond `relaxable` only for the
+/// first steps, after which the plan has to climb back out.
 #[test]
 fn relaxation_only_makes_up_what_the_start_cannot() {
     let s2 = spec(Kind::Stage2, 0.02);
-    let r = Ocp::obstacle_radius(&s2, &data([0.285, 0.0, 0.0]), [0.0, 0.0], 0.3);
-    assert_eq!(r, 0.3);
-    let r = Ocp::obstacle_radius(&s2, &data([0.27, 0.0, 0.0]), [0.0, 0.0], 0.3);
-    assert!((r - (0.27 + 0.02 - RELAX_GAP)).abs() < 1e-12, "{r}");
-    let r = Ocp::obstacle_radius(&s2, &data([0.1, 0.0, 0.0]), [0.0, 0.0], 0.3);
-    assert!((r - 0.28).abs() < 1e-12, "bounded by relaxable: {r}");
+    for k in [0, 10, 30] {
+        let r = Ocp::obstacle_radius(&s2, &data([0.285, 0.0, 0.0]), k, [0.0, 0.0], 0.3);
+        assert_eq!(r, 0.3);
+        let r = Ocp::obstacle_radius(&s2, &data([0.27, 0.0, 0.0]), k, [0.0, 0.0], 0.3);
+        assert!((r - (0.27 + 0.02 - RELAX_GAP)).abs() < 1e-12, "{r}");
+    }
+    // 0.2 m inside, far beyond `relaxable` (0.02): where it is for RECOVER_AFTER steps,
+    // then out at RECOVER_RATE a step, up to r − relaxable.
+    let deep = |k| Ocp::obstacle_radius(&s2, &data([0.1, 0.0, 0.0]), k, [0.0, 0.0], 0.3);
+    let now = 0.1 + 0.02 - RELAX_GAP;
+    for k in 0..=RECOVER_AFTER {
+        assert!((deep(k) - now).abs() < 1e-12, "step {k}: {}", deep(k));
+    }
+    let k = RECOVER_AFTER + 3;
+    assert!(
+        (deep(k) - (now + 3.0 * RECOVER_RATE)).abs() < 1e-12,
+        "{}",
+        deep(k)
+    );
+    assert!(
+        (deep(30) - 0.28).abs() < 1e-12,
+        "back to r − relaxable: {}",
+        deep(30)
+    );
     // A fixed start (Stage 1, DMPC) relaxes to the anchor itself.
     let s1 = spec(Kind::Dmpc, 1.0);
-    let r = Ocp::obstacle_radius(&s1, &data([0.285, 0.0, 0.0]), [0.0, 0.0], 0.3);
+    let r = Ocp::obstacle_radius(&s1, &data([0.285, 0.0, 0.0]), 3, [0.0, 0.0], 0.3);
     assert!((r - (0.285 - RELAX_GAP)).abs() < 1e-12, "{r}");
-    // The workspace likewise: 1 cm outside needs 1 cm − r_p, i.e. nothing.
-    let [_, hi] = Ocp::workspace_bounds(&s2, &data([1.01, 0.0, 0.0]), 0);
+    // The workspace likewise: 1 cm outside needs 1 cm − r_p, i.e. nothing; 10 cm
+    // outside (beyond `relaxable`) where it is, then back in.
+    let [_, hi] = Ocp::workspace_bounds(&s2, &data([1.01, 0.0, 0.0]), 5, 0);
     assert_eq!(hi, 1.0);
-    let [_, hi] = Ocp::workspace_bounds(&s1, &data([1.01, 0.0, 0.0]), 0);
+    let [_, hi] = Ocp::workspace_bounds(&s1, &data([1.01, 0.0, 0.0]), 5, 0);
     assert!((hi - (1.01 + RELAX_GAP)).abs() < 1e-12, "{hi}");
+    let out = |k| Ocp::workspace_bounds(&s2, &data([1.1, 0.0, 0.0]), k, 0)[1];
+    let a = 1.1 + RELAX_GAP - 0.02;
+    assert!((out(0) - a).abs() < 1e-12, "{}", out(0));
+    assert!((out(RECOVER_AFTER + 2) - (a - 2.0 * RECOVER_RATE)).abs() < 1e-12);
+    assert!((out(30) - 1.02).abs() < 1e-12, "{}", out(30));
 }
 
 /// Two samples outside a disc with the straight path between them through it: the

@@ -369,6 +369,9 @@ fn run_fleet(o: &Opts) -> Outcome {
 fn assert_arrived_safely(name: &str, out: &Outcome) {
     let r = &out.report;
     let v = r["violations"].as_array().expect("violations");
+    if !v.is_empty() || r["all_arrived"].as_bool() != Some(true) {
+        print_agent_tails(out);
+    }
     assert!(
         v.is_empty(),
         "{name}: violations {v:?} (logs in {})",
@@ -391,6 +394,41 @@ fn assert_arrived_safely(name: &str, out: &Outcome) {
         coverage(out),
         out.dir.display()
     );
+}
+
+/// On a failure, the last lines of the agent log of every robot that did not arrive (or
+/// of all of them), so that CI's output says what the controller did: the logs
+/// themselves stay on the machine that ran the test.
+fn print_agent_tails(out: &Outcome) {
+    let robots = out.report["robots"]
+        .as_object()
+        .cloned()
+        .unwrap_or_default();
+    let stuck: Vec<&String> = robots
+        .iter()
+        .filter(|(_, r)| r["arrival_s"].is_null())
+        .map(|(id, _)| id)
+        .collect();
+    let ids: Vec<&String> = if stuck.is_empty() {
+        robots.keys().collect()
+    } else {
+        stuck
+    };
+    for id in ids {
+        let path = out.dir.join(format!("agent-{id}.log"));
+        let text = std::fs::read_to_string(&path).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        let tail = &lines[lines.len().saturating_sub(25)..];
+        println!(
+            "--- {} (last {} of {} lines)",
+            path.display(),
+            tail.len(),
+            lines.len()
+        );
+        for l in tail {
+            println!("{l}");
+        }
+    }
 }
 
 /// Whether the recorder watched every robot (see the comment inside).
