@@ -36,7 +36,9 @@ if [[ -f gateway/src/bin/gateway.rs ]]; then
 else
   echo "build-aarch64: no gateway binary in this checkout; building the agent only" >&2
 fi
-cargo build --target "$TARGET" "${ARGS[@]}" "${PKGS[@]}" "${BINS[@]}" "$@"
+# Without the agent crate's default `fleet-tools` feature: the robot needs the `agent`
+# binary only, not the workstation's plots, MCAP writers and Foxglove live view.
+cargo build --target "$TARGET" "${ARGS[@]}" --no-default-features "${PKGS[@]}" "${BINS[@]}" "$@"
 
 OUT="${CARGO_TARGET_DIR:-target}/$TARGET/$PROFILE"
 STRIP=aarch64-linux-gnu-strip

@@ -81,6 +81,10 @@ pub struct Row {
     pub min_distance: f64,
     /// Continuous-time minimum obstacle clearance \[m\].
     pub min_clearance: f64,
+    /// The row's scenario, as run (`fleet sim` reruns it from [`Row::scenario_toml`]).
+    pub scenario: Scenario,
+    /// The row's plan loss (`fleet sim --plan-loss`).
+    pub plan_loss: f64,
 }
 
 impl Row {
@@ -89,7 +93,25 @@ impl Row {
         self.arrived && self.violations.is_empty()
     }
 
-    fn of(case: String, s: &Scenario, res: &SimResult, m: &Metrics) -> Self {
+    /// The row's scenario as a scenario file, for `fleet sim` to rerun the row with its
+    /// plots (add `--plan-loss` [`Row::plan_loss`] when it is not 0).
+    ///
+    /// # Errors
+    /// The TOML serializer's, which a valid scenario never gives.
+    pub fn scenario_toml(&self) -> Result<String, toml::ser::Error> {
+        Ok(format!(
+            "# fleet table row \"{}\"{}\n{}",
+            self.case,
+            if self.plan_loss > 0.0 {
+                format!(" (rerun with fleet sim --plan-loss {})", self.plan_loss)
+            } else {
+                String::new()
+            },
+            toml::to_string(&self.scenario)?
+        ))
+    }
+
+    fn of(case: String, s: &Scenario, loss: f64, res: &SimResult, m: &Metrics) -> Self {
         let n = res.records.len().max(1) as f64;
         let count = |f: &dyn Fn(&TickStatus) -> bool| {
             res.records.iter().filter(|r| f(&r.status)).count() as f64 / n
@@ -114,6 +136,8 @@ impl Row {
             fallback: count(&|t| matches!(t, TickStatus::Fallback(_))),
             min_distance: m.min_pairwise_distance,
             min_clearance: m.min_obstacle_clearance,
+            scenario: s.clone(),
+            plan_loss: loss,
         }
     }
 }
@@ -147,7 +171,7 @@ pub fn run_case(
     };
     let res = sim::run(s, opts)?;
     let m = evaluate(s, &res.records, &res.final_states);
-    Ok(Row::of(case, s, &res, &m))
+    Ok(Row::of(case, s, loss, &res, &m))
 }
 
 /// Every case of the table for `base`, in order; `progress` sees each row as it is done.

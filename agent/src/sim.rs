@@ -377,7 +377,7 @@ pub fn run(s: &Scenario, opts: SimOptions) -> Result<SimResult, ConfigError> {
     })
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "fleet-tools"))]
 #[allow(clippy::unwrap_used)] // tests may panic
 mod tests {
     use super::*;

@@ -258,3 +258,60 @@ fn sim_on_the_omni_files_prints_tables_two_and_three_with_the_dmpc_row() {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+/// `fleet table --save-failed DIR` writes each failed row as a scenario file that `fleet
+/// sim` reads back as the row's scenario. The base lasts 0.4 s, less than the 1.4 s its
+/// robots need at top speed, so every row fails.
+#[test]
+fn table_saves_the_scenarios_of_failed_rows() {
+    let dir = scratch("cli-table");
+    let base = write(
+        &dir,
+        "short.toml",
+        &SMALL.replacen("duration = 2.0", "duration = 0.4", 1),
+    );
+    let saved = dir.join("failed");
+    let o = fleet(&[
+        "table",
+        base.to_str().unwrap(),
+        "--seeds",
+        "1",
+        "--max-swap",
+        "0",
+        "--random",
+        "0",
+        "--save-failed",
+        saved.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(3), "stderr: {}", text(&o.stderr));
+    let stderr = text(&o.stderr);
+    let mut files: Vec<String> = std::fs::read_dir(&saved)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 2, "{files:?}");
+    let seed_file = saved.join("small-seed-1.toml");
+    assert!(
+        files.contains(&"small-seed-1.toml".to_string()),
+        "{files:?}"
+    );
+    assert!(
+        stderr.contains(&format!("rerun: fleet sim {}", seed_file.display())),
+        "{stderr}"
+    );
+    let s = tubefleet_agent::scenario::Scenario::from_file(&seed_file).unwrap();
+    let mut expected = tubefleet_agent::scenario::Scenario::from_file(&base).unwrap();
+    expected.seed = 1;
+    assert_eq!(s, expected);
+    // The ten-times-disturbance row: the bound and the longer run survive the round trip.
+    let ten = files.iter().find(|f| f.contains("10x")).unwrap();
+    let s = tubefleet_agent::scenario::Scenario::from_file(saved.join(ten)).unwrap();
+    assert!(
+        (s.disturbance[0] - 1e-2).abs() < 1e-12,
+        "{:?}",
+        s.disturbance
+    );
+    assert!((s.duration - 0.8).abs() < 1e-12, "{}", s.duration);
+    let _ = std::fs::remove_dir_all(&dir);
+}

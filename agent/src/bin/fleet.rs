@@ -11,6 +11,9 @@
 //! - `fleet bench [SCENARIO] [--ticks T] [--robots N]`: per-robot per-tick solve time of
 //!   Stage 1, Stage 2 and both, median / p99 / max, and the real-time factor (default
 //!   scenario `deploy/scenarios/paper-sim.toml`, relative to the working directory).
+//! - `fleet table [SCENARIO] [--save-failed DIR]`: the controller's acceptance table in
+//!   lock step (`tubefleet_agent::acceptance`), one line per row; exit status 3 when a row
+//!   fails; `--save-failed` writes each failed row's scenario file into DIR.
 //! - `--threads N` on `sim`, `bench` and `table`: the robots of a tick are solved on N
 //!   threads (default: all cores; 1: one after the other); the outcome is the same.
 //!
@@ -164,6 +167,10 @@ enum Command {
         /// The outcome is the same for any count.
         #[arg(long)]
         threads: Option<NonZeroUsize>,
+        /// Write the scenario of each failed row to DIR (`swap-8-loss-0.2.toml`, ...), to
+        /// rerun it with `fleet sim` and look at its plots.
+        #[arg(long, value_name = "DIR")]
+        save_failed: Option<PathBuf>,
     },
 }
 
@@ -323,9 +330,18 @@ fn bench_cmd(
     Ok(ExitCode::SUCCESS)
 }
 
-fn table_cmd(path: &std::path::Path, opts: acceptance::TableOptions) -> Result<ExitCode, CliError> {
+fn table_cmd(
+    path: &std::path::Path,
+    opts: acceptance::TableOptions,
+    save_failed: Option<&std::path::Path>,
+) -> Result<ExitCode, CliError> {
     let s = Scenario::from_file(path).map_err(|e| CliError::scenario(path, e))?;
+    if let Some(dir) = save_failed {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CliError(format!("{}: {e}", dir.display()).into()))?;
+    }
     let started = Instant::now();
+    let mut write_error = None;
     let rows = acceptance::table(&s, opts, |r| {
         eprintln!(
             "fleet table: {:<30} {} ({:.0} s)",
@@ -333,13 +349,49 @@ fn table_cmd(path: &std::path::Path, opts: acceptance::TableOptions) -> Result<E
             if r.passed() { "ok" } else { "FAIL" },
             started.elapsed().as_secs_f64()
         );
+        if let (Some(dir), false, None) = (save_failed, r.passed(), &write_error) {
+            match save_row(dir, r) {
+                Ok(cmd) => eprintln!("fleet table:   rerun: {cmd}"),
+                Err(e) => write_error = Some(e),
+            }
+        }
     })?;
+    if let Some(e) = write_error {
+        return Err(e);
+    }
     print!("{}", acceptance::render(&rows));
     Ok(if rows.iter().all(acceptance::Row::passed) {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(3)
     })
+}
+
+/// Writes a failed row's scenario into `dir`; returns the `fleet sim` command that reruns it.
+fn save_row(dir: &std::path::Path, r: &acceptance::Row) -> Result<String, CliError> {
+    let slug: String = r
+        .case
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '.' {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect();
+    let file = dir.join(format!("{slug}.toml"));
+    std::fs::write(&file, r.scenario_toml()?)
+        .map_err(|e| CliError(format!("{}: {e}", file.display()).into()))?;
+    let loss = if r.plan_loss > 0.0 {
+        format!(" --plan-loss {}", r.plan_loss)
+    } else {
+        String::new()
+    };
+    Ok(format!(
+        "fleet sim {} --out out/{slug}{loss}",
+        file.display()
+    ))
 }
 
 fn print_network(n: &NetworkFigures) {
@@ -496,6 +548,7 @@ fn main() -> Result<ExitCode, CliError> {
             random,
             loss,
             threads,
+            save_failed,
         } => table_cmd(
             &scenario,
             acceptance::TableOptions {
@@ -505,6 +558,7 @@ fn main() -> Result<ExitCode, CliError> {
                 loss,
                 threads,
             },
+            save_failed.as_deref(),
         ),
         Command::Run {
             live_view,
