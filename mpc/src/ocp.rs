@@ -190,6 +190,22 @@ pub struct OcpData<'a> {
     pub fallback_us: &'a [Input],
 }
 
+impl OcpData<'_> {
+    /// The filled neighbour rows of horizon step `k`, `rows` slots a step
+    /// ([`OcpSpec::neighbour_rows`]).
+    pub(crate) fn neighbour_rows_at(
+        &self,
+        rows: usize,
+        k: usize,
+    ) -> impl Iterator<Item = NbRow> + '_ {
+        self.neighbours
+            .iter()
+            .skip(k * rows)
+            .take(rows)
+            .filter_map(|r| *r)
+    }
+}
+
 /// Result of an SQP run.
 #[derive(Debug, Clone, Default)]
 pub struct SqpOut {
@@ -597,16 +613,9 @@ impl Ocp {
                 e[c] = -1.0;
                 self.local.push((p[c] - lo, LocalRow::on_point(e, -lo)));
             }
-            for slot in 0..sp.neighbour_rows {
-                if let Some(nb) = d
-                    .neighbours
-                    .get(k * sp.neighbour_rows + slot)
-                    .copied()
-                    .flatten()
-                {
-                    let margin = nb.rhs - nb.n[0] * p[0] - nb.n[1] * p[1];
-                    self.local.push((margin, LocalRow::on_point(nb.n, nb.rhs)));
-                }
+            for nb in d.neighbour_rows_at(sp.neighbour_rows, k) {
+                let margin = nb.rhs - nb.n[0] * p[0] - nb.n[1] * p[1];
+                self.local.push((margin, LocalRow::on_point(nb.n, nb.rhs)));
             }
             if self.local.len() > nslots {
                 self.local

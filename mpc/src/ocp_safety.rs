@@ -181,15 +181,8 @@ impl Ocp {
             if v > 0.0 {
                 v += ROLLOUT_TOL;
             }
-            for slot in 0..sp.neighbour_rows {
-                if let Some(nb) = d
-                    .neighbours
-                    .get(k * sp.neighbour_rows + slot)
-                    .copied()
-                    .flatten()
-                {
-                    v = v.max(nb.n[0] * p[0] + nb.n[1] * p[1] - nb.rhs);
-                }
+            for nb in d.neighbour_rows_at(sp.neighbour_rows, k) {
+                v = v.max(nb.n[0] * p[0] + nb.n[1] * p[1] - nb.rhs);
             }
             for slot in 0..sp.conn_slots {
                 if let Some(c) = d.conn.get(k * sp.conn_slots + slot).copied().flatten() {
