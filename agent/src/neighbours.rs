@@ -227,6 +227,7 @@ impl NeighbourTable {
             k: msg.k,
             inputs: vec![[0.0; 3]; states.len().saturating_sub(1)],
             states,
+            parked: msg.is_parked(),
         };
         Ok((plan, msg.stamp_us, version))
     }
@@ -588,6 +589,7 @@ mod tests {
             k: 7,
             states: vec![s0, s1, s1, s1],
             inputs: vec![u, [0.0; 3], [0.0; 3]],
+            parked: false,
         };
         let mut want = s0;
         for _ in 0..60 {
@@ -609,6 +611,7 @@ mod tests {
             k: 0,
             states: vec![s0, back],
             inputs: vec![[-0.2, 0.0, 0.0]],
+            parked: false,
         };
         let got = stop_point(&rev, 0.2, 0.6);
         assert!((got[0] - (s0[0] - 0.12 * s0[2].cos())).abs() < 1e-9);
@@ -630,6 +633,7 @@ mod tests {
             k: 7,
             states: vec![s0, s1, s1, s1],
             inputs: vec![u, [0.0; 3], [0.0; 3]],
+            parked: false,
         };
         let mut want = s0;
         for _ in 0..60 {
@@ -651,6 +655,7 @@ mod tests {
             k: 0,
             states: vec![s0, t1],
             inputs: vec![[0.4, 1.5, 0.0]],
+            parked: false,
         };
         let (p, q) = (
             stop_point(&arc, 0.2, 0.6),

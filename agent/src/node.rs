@@ -569,7 +569,7 @@ pub async fn run(
         };
         let goal = ctl.goal();
         let dist = (x_est[0] - goal[0]).hypot(x_est[1] - goal[1]);
-        let flags = u8::from(fallback) | (u8::from(dist <= scenario.goal_tolerance) << 1);
+        let flags = u8::from(fallback) | (u8::from(out.plan.parked) << 1);
         // The lateral velocity of an omni robot rides as the optional tail; a unicycle
         // has none (its v_y is 0 by the input set; a plain `Cmd` on the wire, whatever
         // the controller's third component).

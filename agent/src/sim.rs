@@ -353,7 +353,8 @@ pub fn run(s: &Scenario, opts: SimOptions) -> Result<SimResult, ConfigError> {
             for (i, p) in next_published.iter().enumerate() {
                 let Some(plan) = p else { continue };
                 let from = s.robots[i].id;
-                let Ok(msg) = PlanMsg::new(tag, from, k, 0, 0, &plan.states) else {
+                let flags = u8::from(plan.parked) << 1;
+                let Ok(msg) = PlanMsg::new(tag, from, k, 0, flags, &plan.states) else {
                     continue;
                 };
                 let bytes = encode(&msg);

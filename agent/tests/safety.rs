@@ -723,10 +723,17 @@ fn a_robot_whose_way_round_an_obstacle_is_closed_goes_round_the_other_side() {
 /// pressed against its obstacle, 0.33 m apart (the state a 20 % loss netns run and lock
 /// step over 36 % plan loss, seed 85, ended in); robots 2 and 3 stand at their goals.
 /// With the agents' margin neither has a plan that keeps every row, tick after tick:
-/// without the wedge escape both stood for the whole 40 s of every seed tried. Now
-/// one backs off and both arrive, safely, within 20 s (seeds 1–5).
+/// without a deadlock rule both stood for the whole 40 s of every seed tried. Now
+/// robot 4 yields to robot 1 (`tubefleet_mpc::liveness`, "Yielding") and both arrive,
+/// safely, within 20 s (seeds 1–5).
 #[test]
 fn two_robots_wedged_between_two_obstacles_back_off_and_arrive() {
+    let (s, opts) = wedge_state();
+    assert_all_pass(run_seeds(&s, &[1, 2, 3, 4, 5], opts));
+}
+
+/// The wedge state of the test above and the options it runs with.
+fn wedge_state() -> (Scenario, SimOptions) {
     let mut s = scenario("paper-sim");
     s.name = "wedge".into();
     s.duration = 20.0;
@@ -742,15 +749,11 @@ fn two_robots_wedged_between_two_obstacles_back_off_and_arrive() {
         agent_margin: Some(tubefleet_agent::realtime::DEFAULT_REALTIME_MARGIN),
         ..SimOptions::default()
     };
-    assert_all_pass(run_seeds(&s, &[1, 2, 3, 4, 5], opts));
+    (s, opts)
 }
 
-/// Robot 3 of paper-sim west of robot 4, which stands on its goal right in robot 3's
-/// way; robots 1 and 2 on their goals; 36 % of the plans lost (the state a 20 % loss
-/// netns run ended in). Robot 3's plans solved but stood, tick after tick: without
-/// the stall escape seeds 1 and 4 never arrived in 40 s. Now every seed arrives.
-#[test]
-fn a_robot_stalled_beside_a_robot_parked_on_its_goal_gets_round_it_over_a_lossy_link() {
+/// The stall state of the test below and the options it runs with.
+fn stall_state() -> (Scenario, SimOptions) {
     let mut s = scenario("paper-sim");
     s.name = "stall".into();
     s.duration = 40.0;
@@ -767,6 +770,37 @@ fn a_robot_stalled_beside_a_robot_parked_on_its_goal_gets_round_it_over_a_lossy_
         agent_margin: Some(tubefleet_agent::realtime::DEFAULT_REALTIME_MARGIN),
         ..SimOptions::default()
     };
+    (s, opts)
+}
+
+/// The wedge and stall states on `SEEDS` seeds (default 16) each: how many arrive.
+/// `SEEDS=16 cargo test -p tubefleet-agent --test safety -- --ignored --nocapture --exact deadlock_state_table`
+#[test]
+#[ignore]
+fn deadlock_state_table() {
+    let n: u64 = std::env::var("SEEDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(16);
+    let seeds: Vec<u64> = (1..=n).collect();
+    for (name, (s, opts)) in [("wedge", wedge_state()), ("stall", stall_state())] {
+        let rows = run_seeds(&s, &seeds, opts);
+        for (_, line) in &rows {
+            println!("{name}: {line}");
+        }
+        let ok = rows.iter().filter(|r| r.0).count();
+        println!("{name}: {ok}/{n} seeds safe with every robot arrived");
+    }
+}
+
+/// Robot 3 of paper-sim west of robot 4, which stands on its goal right in robot 3's
+/// way; robots 1 and 2 on their goals; 36 % of the plans lost (the state a 20 % loss
+/// netns run ended in). Robot 3's plans solved but stood, tick after tick: without a
+/// deadlock rule seeds 1 and 4 never arrived in 40 s. Now parked robot 4 yields to
+/// robot 3 and every seed arrives.
+#[test]
+fn a_robot_stalled_beside_a_robot_parked_on_its_goal_gets_round_it_over_a_lossy_link() {
+    let (s, opts) = stall_state();
     assert_all_pass(run_seeds(&s, &[1, 2, 3, 4, 5], opts));
 }
 

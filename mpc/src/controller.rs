@@ -113,13 +113,16 @@ pub struct Controller {
     /// Their cones of this tick, `[κ · partners + slot]`.
     pub(crate) conn_rows: Vec<Option<ConnRow>>,
     pub(crate) rh_terms: Vec<[f64; 2]>,
+    /// Distance to the goal at the last solving tick (progress, [`crate::liveness`]).
     pub(crate) last_distance: Option<f64>,
-    pub(crate) blocked_ticks: u32,
-    /// Solving ticks in a row stuck beside a neighbour, wedged or not.
-    pub(crate) stalled_ticks: u32,
-    /// The last Stage 2 solved needed a safety slack or failed (see `deadlock_goal`).
-    pub(crate) last_needed_slack: bool,
-    pub(crate) escape_until: u64,
+    /// Solving ticks in a row this robot has waited: made no progress, or stood parked.
+    pub(crate) waiting_ticks: u32,
+    /// Each coupled neighbour's position at the last solving tick and the ticks in a
+    /// row it has stood still there, unparked ([`crate::liveness`], "Yielding").
+    pub(crate) nb_still: BTreeMap<u32, ([f64; 2], u32)>,
+    /// Ticks before which this robot yields, and to whom.
+    pub(crate) yield_until: u64,
+    pub(crate) yield_to: Vec<u32>,
 }
 
 impl Controller {
@@ -232,10 +235,10 @@ impl Controller {
             conn_partners: partners,
             rh_terms: vec![[0.0; 2]; c.horizon + 1],
             last_distance: None,
-            blocked_ticks: 0,
-            stalled_ticks: 0,
-            last_needed_slack: false,
-            escape_until: 0,
+            waiting_ticks: 0,
+            nb_still: BTreeMap::new(),
+            yield_until: 0,
+            yield_to: Vec::new(),
         };
         if ctl.connectivity_radius().is_some_and(|r| r <= 0.0) {
             return Err(ConfigError::new(
@@ -364,12 +367,14 @@ impl Controller {
                 k,
                 states: ocp.states().to_vec(),
                 inputs: ocp.inputs().to_vec(),
+                parked: false,
             }
         } else {
             Plan {
                 k,
                 states: ocp.states().to_vec(),
                 inputs: ocp.inputs().to_vec(),
+                parked: false,
             }
         };
         if self.gamma.is_none() {
@@ -455,8 +460,8 @@ impl Controller {
             })
             .collect();
         let kind = self.cfg.kind;
-        let (goal, gamma) = self.deadlock_goal(k, x, &robots);
-        let escaping = k < self.escape_until;
+        let (goal, gamma) = self.yield_goal(k, x, neighbours, &coupled);
+        let escaping = k < self.yield_until;
         // Linearisation point.
         let mut xs0 = vec![[0.0; 3]; n + 1];
         let mut us0 = vec![[0.0; 3]; n];
@@ -605,21 +610,16 @@ impl Controller {
         } else {
             None
         };
-        if reason != Some(FallbackReason::OverBudget) {
-            // A tick the budget cut says nothing about the slack the rows need.
-            self.last_needed_slack = matches!(
-                reason,
-                Some(FallbackReason::SlackActive | FallbackReason::Stage2Failed)
-            );
-        }
         if let Some(r) = reason {
             return self.fallback(k, x, r, report, warm_start, coupled);
         }
-        let plan = Plan {
+        let mut plan = Plan {
             k,
             states: ocp.states().to_vec(),
             inputs: ocp.inputs().to_vec(),
+            parked: false,
         };
+        plan.parked = self.is_parked(&plan);
         let goal = self.goal;
         if self.gamma.is_none() {
             // DMPC: γ₀ from its first solution.

@@ -235,8 +235,14 @@ impl Controller {
                     NeighbourRole::Cooperative => {
                         // Right-hand rule on the plane itself: rotate the normal
                         // counter-clockwise by φ(d), the same φ on both sides (both
-                        // robots compute it from the same two plans), see `tilt`.
-                        let phi = self.tilt(dist);
+                        // robots compute it from the same two plans), see `tilt`;
+                        // not against a parked plan (`crate::liveness`, "Parked
+                        // neighbours"), which both see flagged as well.
+                        let phi = if own.parked || nb.plan.parked {
+                            0.0
+                        } else {
+                            self.tilt(dist)
+                        };
                         let (sp, cp) = phi.sin_cos();
                         let m = [cp * dv[0] - sp * dv[1], sp * dv[0] + cp * dv[1]];
                         let base = m[0] * pi[0] + m[1] * pi[1];

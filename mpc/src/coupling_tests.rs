@@ -83,6 +83,7 @@ fn a_robot_keeping_its_late_rows_keeps_its_half_of_the_gap() {
             k: q_k,
             states,
             inputs: vec![[v / cfg.dt, 0.0, 0.0]; cfg.horizon],
+            parked: false,
         };
         let kk = (rng.next() * cfg.horizon as f64) as usize;
         let pi = [rng.next() * 4.0, rng.next() * 4.0, 0.0];

@@ -61,7 +61,8 @@ impl Controller {
         warm_start: Option<Plan>,
         coupled: Vec<u32>,
     ) -> TickOutput {
-        let plan = Plan::stationary(k, *x, self.cfg.horizon);
+        let mut plan = Plan::stationary(k, *x, self.cfg.horizon);
+        plan.parked = self.is_parked(&plan);
         self.prev = Some(plan.clone());
         TickOutput {
             u: self.u_set.saturate([0.0; 3]),
@@ -88,11 +89,12 @@ impl Controller {
         coupled: Vec<u32>,
     ) -> TickOutput {
         let n = self.cfg.horizon;
-        let plan = match self.prev.as_ref() {
+        let mut plan = match self.prev.as_ref() {
             Some(p) if p.is_finite() => self.brake_before_conflict(p.shifted(k)),
             _ if x.iter().all(|v| v.is_finite()) => Plan::stationary(k, *x, n),
             _ => Plan::stationary(k, [0.0; 3], n),
         };
+        plan.parked = self.is_parked(&plan);
         let u_nominal = plan.inputs.first().copied().unwrap_or([0.0; 3]);
         let u = match self.prev {
             Some(_) => self.apply(x, &plan.states[0], &u_nominal),

@@ -19,7 +19,7 @@
 //! - [`coupling`]: which neighbours are coupled and the separating half-planes — the
 //!   safety argument for robot pairs;
 //! - [`connectivity`]: pairs that must stay within a distance (case study 2);
-//! - [`liveness`]: arrival and the deadlock rules;
+//! - [`liveness`]: arrival, the tilted planes and yielding;
 //! - [`controller`]: one robot's tick, Stage 1 → Stage 2 → control law (19);
 //!   [`fallback`]: the tick that cannot use a fresh plan.
 //!
@@ -58,10 +58,12 @@
 //!   meanwhile, the turn-in-place rules are off.
 //! - **Connectivity** ([`connectivity`]): configured pairs stay within ξ, by the same
 //!   split-the-difference argument as the separation rows, in continuous time.
-//! - **Liveness** ([`liveness`]) is a set of rules (tilted separating planes, wedge and
-//!   stall escapes, re-seeds), not a mechanism with an argument: robots arrive on the
-//!   scenarios measured in `docs/measurements.md`, and the acceptance table (`fleet
-//!   table`) lists where they do not.
+//! - **Liveness** ([`liveness`]): the tilted separating planes break symmetric
+//!   encounters; what they leave, one order breaks (robots ranked unparked first, then
+//!   by id; a robot that has waited 1 s beside a standing neighbour that outranks it
+//!   yields, driving away from it). The module docs give the argument and the
+//!   assumptions it needs; the acceptance table (`fleet table`) lists the scenarios
+//!   where an assumption fails.
 #![warn(missing_docs)]
 
 pub mod arc;

@@ -5,46 +5,90 @@
 //! centimetres short of the goal (turning costs more than the remaining position
 //! error), but p_N must reach the ball, whose radius shrinks to γ_min, at a linear
 //! penalty far above that cost.
-//! **Deadlocks**: symmetric encounters (antipodal swaps, the four-way crossing at the
-//! central obstacle of paper-sim) stall BVC-like schemes. The symmetry breaker is
-//! inside the safety argument: each cooperative pair's separating plane is rotated
-//! counter-clockwise by the same angle φ(d) ≤ 0.7 rad on both sides (see
-//! `Controller::tilt` for why the pairwise sum still gives the separation and why the
-//! shifted plans stay feasible), so a blocked pair slides past keeping right. A robot
-//! *wedged* for 1 s (no progress, a neighbour at the coupled separation, and every
-//! Stage 2 needing a slack: pressed between a neighbour and an obstacle) backs off
-//! for 3 ticks towards a subgoal 120° right of its goal direction
-//! (`Controller::deadlock_goal`). A linear right-hand cost term is kept but off
-//! (weight 0).
-//! A plan that has stalled short of the goal is re-seeded with a go-to-goal rollout
-//! that passes neighbours on their right-hand side; when that seed's way round an
-//! obstacle is closed (the Stage 2 needs a slack), the seed that passes obstacles on
-//! the other side is tried.
+//! **Symmetric encounters**: antipodal swaps and the four-way crossing at paper-sim's
+//! central obstacle stall BVC-like schemes. The symmetry breaker is inside the safety
+//! argument: each cooperative pair's separating plane is rotated counter-clockwise by
+//! the same angle φ(d) ≤ 0.7 rad on both sides (see `Controller::tilt` for why the
+//! pairwise sum still gives the separation and why the shifted plans stay feasible), so
+//! a blocked pair slides past keeping right. A linear right-hand cost term is kept but
+//! off (weight 0).
+//!
+//! **Yielding** (`Controller::yield_goal`): what the tilt cannot break, a robot pressed
+//! against an obstacle by a neighbour pressed against another, or a robot whose way a
+//! neighbour parked on its goal closes, is broken by an order. A robot *waits* when it
+//! made less than 5 mm of progress in a tick from farther than two settle radii of its
+//! goal, or its plan is parked; a coupled neighbour *stands* when its plan's position
+//! moved less than 5 mm in a tick and its plan is not parked. Robots are ranked: every
+//! unparked robot above every parked one, then by id, lower first
+//! (`Controller::outranks`). A robot that has waited for 1 s next to (within the coupled
+//! separation plus 0.15 m) a neighbour that has stood as long and outranks it *yields*
+//! for 6 ticks: it drives towards a subgoal 0.4 m straight away from the neighbours it
+//! yields to, with the terminal ball relaxed and every safety row kept; then it takes
+//! its goal again. The inputs are the robot's own progress and the plans it received:
+//! ids and the parked flag travel with every plan, so the two robots of a pair agree on
+//! who yields without a message of their own. Only the goal of one tick changes, never
+//! a safety row, so the safety arguments hold whatever the order decides.
+//!
+//! Why robots make progress. Among the unparked robots of a jam (robots that wait),
+//! take r, the one of lowest id: no standing neighbour outranks it, so it never yields.
+//! Every neighbour that waits within reach of r, parked or not, yields to it within 1 s
+//! and drives 0.4 m away, beyond the range at which it blocks; r's separation rows
+//! against them loosen as they go, and r is left with the obstacles alone, which its
+//! Stage 2 and the re-seeds below handle (the tilt keeps acting on the robots that
+//! still move). So r makes progress until it arrives; there it parks and drops to the
+//! bottom of the order, and the next unparked robot takes its place. By induction over
+//! the unparked robots, each gets its turn. The argument assumes what it cannot
+//! enforce, and these are where a run can still fail: a yielding robot has room behind
+//! it to leave (it keeps its safety rows, so in a dead end it stays); the obstacles
+//! alone do not trap r (a local solution the re-seeds do not leave); a robot that
+//! yielded and came back does not close r's way again for good (it waits 1 s before it
+//! can yield again, and r outranks it each time); and under plan loss each of these
+//! judgements is made on plans as old as the plans missed.
+//!
+//! **Seeding** (not deadlock rules: they choose where the SQP linearises, never the
+//! problem it solves). A plan that has stalled short of the goal is re-seeded with a
+//! go-to-goal rollout that passes neighbours on their right-hand side; when that seed's
+//! way round an obstacle is closed (the Stage 2 needs a slack), the seed that passes
+//! obstacles on the other side is tried; a stalled robot whose goal is behind it turns
+//! first (`Controller::turn_first`).
+//!
+//! **Parked neighbours**: the tilt makes every close pair circulate counter-clockwise
+//! round each other; that is what slides a head-on pair past, but it is a topological
+//! rule: within the tilt's range a robot can only get nearer to its neighbour by going
+//! round it counter-clockwise. When the neighbour is parked at its goal it will not
+//! move out of the way, and a robot whose goal lies clockwise of it, near it, can then
+//! only reach that goal by going all the way round: it stops short, turning to and fro
+//! beside the parked robot, for good. A parked robot is in no symmetric jam, so a pair
+//! with a parked plan keeps its plane untilted: the robot goes round the parked one
+//! as round an obstacle, on whichever side its cost prefers (the stall re-seed, on the
+//! right, when it stops straight in front). The flag travels with the plan
+//! ([`Plan::parked`]; bit 1 of the plan message), so both robots of the pair use the
+//! same φ, and the safety argument of `Controller::tilt` holds for φ = 0 as for any φ.
+
+use std::collections::BTreeMap;
 
 use crate::config::ControllerConfig;
 use crate::controller::Controller;
+use crate::coupling::{Neighbour, NeighbourRole};
 use crate::model::{self, Input, InputSet, RobotModel, State};
 use crate::ocp::{Ocp, OcpData, SqpOut};
 use crate::plan::Plan;
 
-/// Escape direction: this angle to the right of the goal direction [rad] (120°: back
-/// off and turn, a wedged robot cannot move sideways).
-const ESCAPE_ANGLE: f64 = 2.0 * std::f64::consts::FRAC_PI_3;
-/// Ticks a deadlock escape lasts. The tilted separating planes break the symmetric
-/// jams; an escape on every stall repeatedly carried a robot away from its goal once
-/// the planes already did, so it is only for a robot that is *wedged* (below).
-const ESCAPE_TICKS: u64 = 3;
-/// Solving ticks in a row a robot must be wedged before it escapes (see
-/// `Controller::deadlock_goal`): 1 s at 5 Hz. With 2 ticks, and with the escape on
-/// every stall rather than only on wedged ones, ordinary paper-sim runs escaped too
-/// and got slower (seed 1: mean travel 5.5 → 5.8 s).
-const WEDGED_TICKS: u32 = 5;
-/// Solving ticks in a row a robot may make no progress beside a neighbour, its plans
-/// solved but standing, before it escapes all the same: 2 s at 5 Hz. A robot west of
-/// paper-sim's robot 4 parked on its goal stood so for good (a lossy netns run; in
-/// lock step from that state 3 of 10 seeds arrived in 40 s at 36 % plan loss, 10 of 10
-/// with this). In seeds 1–80 of paper-sim it never fires.
-const STALLED_TICKS: u32 = 10;
+/// Progress per tick [m] below which a robot waits, and motion per tick below which a
+/// neighbour stands (5 mm: 5 % of a step at full speed).
+const STILL_STEP: f64 = 0.005;
+/// Ticks in a row a robot and the neighbour it yields to must have waited and stood
+/// (1 s at 5 Hz). Shorter, ordinary encounters that the tilted planes resolve by
+/// themselves (the robots slow down, then slide past) would turn into yields.
+const WAIT_TICKS: u32 = 5;
+/// Ticks a yield lasts: time for a unicycle to turn round (at most 0.5 s at the paper's
+/// ω bound) and drive [`YIELD_DISTANCE`] at full speed.
+const YIELD_TICKS: u64 = 6;
+/// How far away [m] the subgoal of a yield lies: more than the coupled separation, so
+/// that the neighbour yielded to finds the room it needs to pass.
+const YIELD_DISTANCE: f64 = 0.4;
+/// Range beyond the coupled separation [m] within which a standing neighbour blocks.
+const CLOSE_EXTRA: f64 = 0.15;
 /// Distance from the goal [m] beyond which a stopped plan counts as stalled.
 const ARRIVAL_RADIUS: f64 = 0.01;
 /// A plan that stands still for its first `STALL_STEPS` steps away from the goal counts
@@ -52,6 +96,17 @@ const ARRIVAL_RADIUS: f64 = 0.01;
 const STALL_STEPS: usize = 3;
 
 impl Controller {
+    /// Whether `plan` is parked ([`Plan::parked`]): every state within twice the settle
+    /// radius of the goal (where the robot settles, `Controller::settle_radius`).
+    pub(crate) fn is_parked(&self, plan: &Plan) -> bool {
+        let r = 2.0 * self.settle;
+        !plan.states.is_empty()
+            && plan
+                .states
+                .iter()
+                .all(|s| (s[0] - self.goal[0]).hypot(s[1] - self.goal[1]) <= r)
+    }
+
     /// A go-to-goal rollout of `n` steps from `x0` that steers around the (inflated)
     /// obstacles: the cold-start initial guess of the SQP.
     /// Robots (`robots`: positions) are passed keeping them on the left (the
@@ -182,76 +237,123 @@ impl Controller {
     }
 
     /// Whether the goal lies more than 90° off the heading of a robot at `x` that is
-    /// more than four settle radii from it (the robot has to turn round).
+    /// not parked, more than two settle radii from it (the robot has to turn round:
+    /// with v ≥ 0 a robot that overshot its goal comes back no other way).
     /// Never for an omni robot, which drives in any direction.
     pub(crate) fn goal_behind(&self, x: &State) -> bool {
         if self.cfg.model != RobotModel::Unicycle {
             return false;
         }
         let (dx, dy) = (self.goal[0] - x[0], self.goal[1] - x[1]);
-        dx.hypot(dy) > 4.0 * self.settle
+        dx.hypot(dy) > 2.0 * self.settle
             && model::wrap_angle(dy.atan2(dx) - x[2]).abs() > std::f64::consts::FRAC_PI_2
     }
 
-    /// The goal and terminal radius Stage 2 uses this tick. Normally the goal and γ_k.
-    /// A robot is wedged when, for `WEDGED_TICKS` solving ticks in a row, it made less
-    /// than 5 mm of progress, a coupled neighbour was within 0.15 m of the coupled
-    /// separation, and its Stage 2 needed a safety slack (it cannot even find a plan
-    /// that keeps every row: pressed between a neighbour and an obstacle or another
-    /// neighbour); so is one stuck beside a neighbour for `STALLED_TICKS` solving ticks
-    /// whatever its plans. A wedged robot aims, for the next `ESCAPE_TICKS` ticks, at a subgoal
-    /// 0.4 m away, 120° to the right of the goal direction (back off and turn: with
-    /// v ≥ 0 it cannot move sideways), with the terminal ball relaxed; then the goal
-    /// again. All robots turn the same way, so a symmetric jam turns into a roundabout.
-    /// The safety rows are unchanged. Seen in lock step over 36 % plan loss (seed 85)
-    /// and in a 20 % loss netns run: two robots face to face in the gap between
-    /// paper-sim's obstacles 0 and 1, each against its obstacle, every tick needing a
-    /// slack, for good; the test
-    /// `safety::two_robots_wedged_between_two_obstacles_back_off_and_arrive`.
-    pub(crate) fn deadlock_goal(
+    /// The goal and terminal radius Stage 2 uses this tick: the goal and γ_k, or, while
+    /// this robot yields, a subgoal [`YIELD_DISTANCE`] away from the neighbours it yields
+    /// to, with the terminal ball relaxed (the module docs, "Yielding").
+    ///
+    /// Bookkeeping, once per solving tick: this robot *waits* when it made less than
+    /// [`STILL_STEP`] of progress towards its goal from farther than two settle radii, or
+    /// its plan is parked; a coupled neighbour *stands* when its plan's position moved
+    /// less than [`STILL_STEP`] and its plan is not parked. A robot that has waited for
+    /// [`WAIT_TICKS`] ticks yields, for [`YIELD_TICKS`] ticks, to every neighbour within
+    /// the coupled separation plus [`CLOSE_EXTRA`] that has stood as long and outranks it
+    /// ([`Controller::outranks`]).
+    pub(crate) fn yield_goal(
         &mut self,
         k: u64,
         x: &State,
-        robots: &[[f64; 2]],
+        neighbours: &[Neighbour<'_>],
+        coupled: &[u32],
     ) -> (State, Option<f64>) {
         let g = self.goal;
         let d = (x[0] - g[0]).hypot(x[1] - g[1]);
-        let close = robots
-            .iter()
-            .any(|p| (p[0] - x[0]).hypot(p[1] - x[1]) < self.g_prime + 2.0 * self.tube.r_p + 0.15);
+        let parked = self.prev.as_ref().is_some_and(|p| p.parked);
         let stuck = self
             .last_distance
-            .is_some_and(|l| l - d < 0.005 && d > 2.0 * self.settle);
+            .is_some_and(|l| l - d < STILL_STEP && d > 2.0 * self.settle);
         self.last_distance = Some(d);
-        self.blocked_ticks = if stuck && close && self.last_needed_slack {
-            self.blocked_ticks + 1
+        let yielding = k < self.yield_until;
+        self.waiting_ticks = if (stuck || parked) && !yielding {
+            self.waiting_ticks + 1
         } else {
             0
         };
-        self.stalled_ticks = if stuck && close {
-            self.stalled_ticks + 1
-        } else {
-            0
-        };
-        if self.blocked_ticks >= WEDGED_TICKS || self.stalled_ticks >= STALLED_TICKS {
-            self.escape_until = k + ESCAPE_TICKS;
-            self.blocked_ticks = 0;
-            self.stalled_ticks = 0;
-        }
-        if k < self.escape_until && d > 1e-9 {
-            let (ux, uy) = ((g[0] - x[0]) / d, (g[1] - x[1]) / d);
-            let (s, c) = (-ESCAPE_ANGLE).sin_cos();
-            let (rx, ry) = (c * ux - s * uy, s * ux + c * uy);
-            let l = 0.4f64.min(d);
-            // A unicycle faces the way it backs off to; an omni robot keeps its heading.
-            let heading = match self.cfg.model {
-                RobotModel::Unicycle => ry.atan2(rx),
-                RobotModel::Omni3(_) => g[2],
+        let mut still = BTreeMap::new();
+        for nb in neighbours.iter().filter(|nb| coupled.contains(&nb.id)) {
+            let s = nb.plan.state_at(k);
+            let p = [s[0], s[1]];
+            let stood = match self.nb_still.get(&nb.id) {
+                Some((q, n)) if (p[0] - q[0]).hypot(p[1] - q[1]) < STILL_STEP => n + 1,
+                _ => 0,
             };
-            ([x[0] + l * rx, x[1] + l * ry, heading], None)
-        } else {
-            (g, self.gamma)
+            let stands = !nb.plan.parked && matches!(nb.role, NeighbourRole::Cooperative);
+            still.insert(nb.id, (p, if stands { stood } else { 0 }));
         }
+        self.nb_still = still;
+        let close = self.g_prime + 2.0 * self.tube.r_p + CLOSE_EXTRA;
+        if !yielding && self.waiting_ticks >= WAIT_TICKS {
+            let to: Vec<u32> = self
+                .nb_still
+                .iter()
+                .filter(|(id, (p, n))| {
+                    *n >= WAIT_TICKS
+                        && (p[0] - x[0]).hypot(p[1] - x[1]) < close
+                        && self.outranks(**id, parked)
+                })
+                .map(|(id, _)| *id)
+                .collect();
+            if !to.is_empty() {
+                self.yield_until = k + YIELD_TICKS;
+                self.yield_to = to;
+                self.waiting_ticks = 0;
+            }
+        }
+        if k >= self.yield_until {
+            return (g, self.gamma);
+        }
+        // Away from the neighbours yielded to (their unit directions summed); straight
+        // back from the goal if they cancel out or have gone.
+        let (mut ax, mut ay) = (0.0, 0.0);
+        for id in &self.yield_to {
+            if let Some((p, _)) = self.nb_still.get(id) {
+                let (dx, dy) = (x[0] - p[0], x[1] - p[1]);
+                let l = dx.hypot(dy).max(1e-9);
+                ax += dx / l;
+                ay += dy / l;
+            }
+        }
+        if ax.hypot(ay) < 1e-6 {
+            (ax, ay) = (x[0] - g[0], x[1] - g[1]);
+        }
+        let l = ax.hypot(ay);
+        if l < 1e-9 {
+            return (g, self.gamma);
+        }
+        let (ux, uy) = (ax / l, ay / l);
+        // A unicycle faces the way it yields to; an omni robot keeps its heading.
+        let heading = match self.cfg.model {
+            RobotModel::Unicycle => uy.atan2(ux),
+            RobotModel::Omni3(_) => g[2],
+        };
+        (
+            [
+                x[0] + YIELD_DISTANCE * ux,
+                x[1] + YIELD_DISTANCE * uy,
+                heading,
+            ],
+            None,
+        )
+    }
+
+    /// Whether neighbour `id` outranks this robot (`parked`: whether this robot's plan
+    /// is parked) in the yielding order: every unparked robot outranks every parked one,
+    /// and among the unparked the lower id ranks first. Only standing, unparked
+    /// neighbours are asked, so the order is total among the robots that can be
+    /// yielded to.
+    pub(crate) fn outranks(&self, id: u32, parked: bool) -> bool {
+        parked || id < self.id
     }
 
     /// A re-seeded (stalled) plan whose goal lies behind the robot and that does not

@@ -12,6 +12,11 @@ pub struct Plan {
     pub states: Vec<State>,
     /// N predicted inputs.
     pub inputs: Vec<Input>,
+    /// Made by a robot parked at its goal: every state within twice the settle radius
+    /// of it (`Controller::settle_radius`). Set by the controller on the plans it
+    /// makes and publishes; a pair's separating plane is not tilted when either plan is
+    /// parked (the `liveness` module docs, "Parked neighbours").
+    pub parked: bool,
 }
 
 impl Plan {
@@ -33,6 +38,7 @@ impl Plan {
             k,
             states: vec![x; horizon + 1],
             inputs: vec![[0.0; 3]; horizon],
+            parked: false,
         }
     }
 
@@ -49,6 +55,7 @@ impl Plan {
             inputs: (0..n)
                 .map(|i| self.inputs.get(off + i).copied().unwrap_or([0.0; 3]))
                 .collect(),
+            parked: self.parked,
         }
     }
 

@@ -30,7 +30,8 @@ pub struct PlanMsg {
     /// Sender's clock when the plan was published, µs since the UNIX epoch (latency,
     /// staleness).
     pub stamp_us: u64,
-    /// Flags: bit 0 = this plan is a fallback (shifted previous plan); bit 1 = robot at goal.
+    /// Flags: bit 0 = this plan is a fallback (shifted previous plan); bit 1 = the plan
+    /// is parked at the sender's goal (the controller's `Plan::parked`).
     pub flags: u8,
     /// First point, grid units.
     pub origin: [i32; 3],
@@ -152,6 +153,11 @@ impl PlanMsg {
     /// Whether the sender marked this plan as a fallback.
     pub fn is_fallback(&self) -> bool {
         self.flags & 1 != 0
+    }
+
+    /// Whether the sender marked this plan as parked at its goal.
+    pub fn is_parked(&self) -> bool {
+        self.flags & 2 != 0
     }
 }
 
