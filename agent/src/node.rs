@@ -202,6 +202,8 @@ pub async fn run(
     let rules = NeighbourRules::for_scenario(&scenario, GATEWAY_TIMEOUT_S + 0.1);
     let mut table = NeighbourTable::new(tag, spec.id, rules);
     let mut latency = Latencies::default();
+    // The neighbours the last tick yielded to (a new yield is logged once).
+    let mut yielding_to: Vec<u32> = Vec::new();
 
     let session = zenoh::open(zcfg).await.map_err(zerr)?;
     let inbox = Arc::new(Mutex::new(Inbox::default()));
@@ -546,6 +548,10 @@ pub async fn run(
                 "tick"
             );
         }
+        if !out.yielding.is_empty() && out.yielding != yielding_to {
+            tracing::info!(k, to = ?out.yielding, x = ?x_est, "yielding to neighbours");
+        }
+        yielding_to.clone_from(&out.yielding);
         let fallback = matches!(out.status, TickStatus::Fallback(_));
         if let TickStatus::Fallback(reason) = out.status {
             counters.fallback_ticks += 1;

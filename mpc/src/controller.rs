@@ -644,6 +644,7 @@ impl Controller {
             stage2: report,
             coupled,
             late: self.late.clone(),
+            yielding: self.yielding(k),
         }
     }
 

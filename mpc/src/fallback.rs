@@ -74,6 +74,7 @@ impl Controller {
             stage2: StageReport::default(),
             coupled,
             late: self.late.clone(),
+            yielding: self.yielding(k),
         }
     }
 
@@ -113,6 +114,7 @@ impl Controller {
             stage2,
             coupled,
             late: self.late.clone(),
+            yielding: self.yielding(k),
         }
     }
 }

@@ -347,6 +347,15 @@ impl Controller {
         )
     }
 
+    /// The neighbours this robot yields to at tick `k` (empty: none).
+    pub(crate) fn yielding(&self, k: u64) -> Vec<u32> {
+        if k < self.yield_until {
+            self.yield_to.clone()
+        } else {
+            Vec::new()
+        }
+    }
+
     /// Whether neighbour `id` outranks this robot (`parked`: whether this robot's plan
     /// is parked) in the yielding order: every unparked robot outranks every parked one,
     /// and among the unparked the lower id ranks first. Only standing, unparked

@@ -141,6 +141,9 @@ pub struct TickOutput {
     /// kept clear of them through rows made from an older plan
     /// (`crate::coupling`, "Late neighbours"), or held its course when none had arrived.
     pub late: Vec<u32>,
+    /// The neighbours this robot yields to in this tick (`crate::liveness`,
+    /// "Yielding"; empty: it heads for its goal).
+    pub yielding: Vec<u32>,
 }
 
 impl TickOutput {
@@ -166,6 +169,7 @@ impl TickOutput {
             stage2: StageReport::default(),
             coupled: Vec::new(),
             late: Vec::new(),
+            yielding: Vec::new(),
         }
     }
 }
