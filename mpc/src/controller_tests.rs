@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use super::*;
 use crate::config::Obstacle;
+use crate::coupling::NeighbourRole;
 
 /// A robot crossing a room with an obstacle on the straight way.
 fn controller() -> Controller {
@@ -303,4 +304,78 @@ fn a_robot_pushed_deep_inside_its_margin_plans_its_way_out() {
         "did not leave: {}",
         clearance(&x)
     );
+}
+
+fn cooperative(id: u32, plan: &Plan) -> Neighbour<'_> {
+    Neighbour {
+        id,
+        plan,
+        role: NeighbourRole::Cooperative,
+    }
+}
+
+/// A plan made at tick 0 from `x0` with `inputs` (rolled out with the model).
+fn rolled(c: &Controller, x0: State, inputs: Vec<Input>) -> Plan {
+    let mut states = vec![x0];
+    for u in &inputs {
+        let x = *states.last().unwrap_or(&x0);
+        states.push(c.cfg.model.step(&x, u, c.cfg.dt, c.cfg.integrator));
+    }
+    Plan {
+        k: 0,
+        states,
+        inputs,
+        parked: false,
+    }
+}
+
+/// Two previous plans in conflict far out in the horizon: robot 2 drives to its goal,
+/// 0.12 m from robot 1, which stands, from step 20 on (what a braked fallback
+/// leaves). One tick later robot 2 solves, and its new plan keeps its half of the
+/// deficit away from robot 1's plan at every step from 10 on (robot 1, standing with
+/// the plan of a fallback, does the other half when it solves). With rows that only
+/// keep such a pair from getting nearer (the rule before), robot 2's new plan kept the
+/// old gaps (tick 17: 0.255 m where 0.270 m is wanted), and robots that then fell back
+/// followed such plans into the conflict (two robots 0.07 m apart in a lossy netns run).
+#[test]
+fn a_conflict_between_two_plans_far_in_the_horizon_is_undone_before_it_is_reached() {
+    let cfg = ControllerConfig::builder()
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let a = Controller::new(&cfg, 1, [0.5, 1.0, 0.0]).unwrap_or_else(|e| panic!("{e}"));
+    let mut b = Controller::new(&cfg, 2, [0.62, 1.0, std::f64::consts::PI])
+        .unwrap_or_else(|e| panic!("{e}"));
+    let n = cfg.horizon;
+    let pa = rolled(&a, [0.5, 1.0, 0.0], vec![[0.0; 3]; n]);
+    let step = (1.5 - 0.62) / 20.0;
+    let pb = rolled(
+        &b,
+        [1.5, 1.0, std::f64::consts::PI],
+        (0..n)
+            .map(|i| {
+                if i < 20 {
+                    [step / cfg.dt, 0.0, 0.0]
+                } else {
+                    [0.0; 3]
+                }
+            })
+            .collect(),
+    );
+    let gap = |p: &Plan, q: &Plan, t: u64| {
+        let (u, v) = (p.state_at(t), q.state_at(t));
+        (u[0] - v[0]).hypot(u[1] - v[1])
+    };
+    let need = b.g_prime + 2.0 * b.tube.r_p;
+    assert!(gap(&pa, &pb, 25) < 0.13, "the set-up has its conflict");
+    b.prev = Some(pb.clone());
+    let out = b.step(1, &pb.state_at(1), &[cooperative(1, &pa)]);
+    assert_eq!(out.status, TickStatus::Solved);
+    for t in 11..=n as u64 {
+        let (old, new) = (gap(&pa, &pb, t), gap(&pa, &out.plan, t));
+        let want = old.min(need) + 0.5 * (need - old).max(0.0) - 2.0 * crate::ocp::LIN_BUFFER;
+        assert!(
+            new >= want,
+            "tick {t}: {new:.3} m from robot 1's plan (was {old:.3} m), want {want:.3} m"
+        );
+    }
 }

@@ -247,12 +247,18 @@ impl Controller {
                         let m = [cp * dv[0] - sp * dv[1], sp * dv[0] + cp * dv[1]];
                         let base = m[0] * pi[0] + m[1] * pi[1];
                         // Two previous plans nearer than the rows need (one robot
-                        // braked out of a fallback, a late tick): each may then not move
-                        // towards the other from its previous plan, so the pair does not
-                        // get nearer and can move apart, instead of both rows being
-                        // infeasible and both robots falling back, braked, for good.
+                        // braked out of a fallback, a late tick): the pair is in conflict
+                        // at this step. Each robot moves away from the other by its half
+                        // of the deficit, but by no more than `restore(kk)`: nothing at
+                        // the present (κ = 0 may not move: the row then only keeps the
+                        // pair from getting nearer, instead of both rows being
+                        // infeasible and both robots falling back for good), a growing
+                        // share of what it can reach further out. So a conflict far in
+                        // the horizon is undone before the pair gets there, where
+                        // keeping it (the rule before) let it arrive with the shifted
+                        // plans: two robots at 0.07 m in a lossy netns run.
                         let half_gap = 0.5 * dist * cp - half_g - r_p;
-                        (m, base + half_gap.max(crate::ocp::LIN_BUFFER))
+                        (m, base + half_gap.max(self.restore(kk)))
                     }
                     NeighbourRole::Obstacle { extra_margin }
                     | NeighbourRole::Late { extra_margin } => (
@@ -323,6 +329,17 @@ impl Controller {
                 rhs: n[0] * pi[0] + n[1] * pi[1] + room,
             }
         })
+    }
+
+    /// The room [m] a cooperative row leaves at horizon step `kk` when the two previous
+    /// plans are in conflict there (nearer than g' + 2 r_p): `LIN_BUFFER` − ½ v̂ dt κ,
+    /// i.e. the robot must move away from its previous plan by up to half of what it can
+    /// reach in κ steps, and at κ = 0 it may come `LIN_BUFFER` nearer (the rows' buffer).
+    /// Both robots of the pair do the same, so the gap at a step κ of a conflict grows by
+    /// up to v̂ dt κ a tick (or the deficit, whichever is less); it shrinks by no more
+    /// than the two buffers.
+    pub(crate) fn restore(&self, kk: usize) -> f64 {
+        crate::ocp::LIN_BUFFER - 0.5 * self.reach_speed() * self.cfg.dt * kk as f64
     }
 
     /// The rotation φ [rad] of a cooperative pair's separating plane when the two
