@@ -17,8 +17,11 @@
 //! positions (each within r_p of its nominal by (18a)); the shifted plans satisfy the
 //! rows of the next tick, which keeps them feasible. When the previous plans are
 //! nearer than that (a fallback braked one of them, or real time put them there), the
-//! right-hand side is floored at 0: neither robot moves towards the other from its
-//! previous plan, so the pair does not get nearer and the rows stay feasible.
+//! pair is in conflict at that step: the right-hand side is floored at
+//! `Controller::restore(κ)` = `LIN_BUFFER` − ½ v̂ dt κ, so each robot moves away from its
+//! previous plan by its half of the deficit where it can reach that far, and at κ = 0
+//! neither moves towards the other (the rows stay feasible there). A conflict far in the
+//! horizon is so undone before the pair gets there; one near the present does not grow.
 //! Obstacle-role neighbours (silent or gone, held where they stop): nᵀ(p_i − p̄_j) ≤
 //! −(g' + r_p + extra), relaxed to the distance the robot already has when it is
 //! nearer (`obstacle_clearance`: a neighbour becomes an obstacle suddenly, nearer
