@@ -43,7 +43,11 @@
 //! alone do not trap r (a local solution the re-seeds do not leave); a robot that
 //! yielded and came back does not close r's way again for good (it waits 1 s before it
 //! can yield again, and r outranks it each time); and under plan loss each of these
-//! judgements is made on plans as old as the plans missed.
+//! judgements is made on plans as old as the plans missed. A robot cannot tell whether
+//! it is in a waiting neighbour's way (plans carry no goals), so a parked robot yields to
+//! any waiting neighbour in range and may leave its goal for nothing; it comes back
+//! once the yield is over. A yielding robot whose Stage 2 needs a slack falls back and
+//! stands: the yield changes the goal of a solve, not the fallback.
 //!
 //! **Seeding** (not deadlock rules: they choose where the SQP linearises, never the
 //! problem it solves). A plan that has stalled short of the goal is re-seeded with a
