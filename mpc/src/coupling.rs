@@ -18,9 +18,10 @@
 //! rows of the next tick, which keeps them feasible. When the previous plans are
 //! nearer than that (a fallback braked one of them, or real time put them there), the
 //! pair is in conflict at that step: the right-hand side is floored at
-//! `Controller::restore(κ)` = `LIN_BUFFER` − ½ v̂ dt κ, so each robot moves away from its
-//! previous plan by its half of the deficit where it can reach that far, and at κ = 0
-//! neither moves towards the other (the rows stay feasible there). A conflict far in the
+//! `Controller::restore(κ)` = `LIN_BUFFER` − ½ v̂ dt (κ − κ_turn)⁺, so each robot moves
+//! away from its previous plan by its half of the deficit where it can reach that far
+//! after turning round, and before that neither moves towards the other (the rows stay
+//! feasible there). A conflict far in the
 //! horizon is so undone before the pair gets there; one near the present does not grow.
 //! Obstacle-role neighbours (silent or gone, held where they stop): nᵀ(p_i − p̄_j) ≤
 //! −(g' + r_p + extra), relaxed to the distance the robot already has when it is
@@ -61,7 +62,7 @@
 //! state (`Controller::tracking_lost`), and its neighbours see that plan when it arrives.
 
 use crate::controller::Controller;
-use crate::model::State;
+use crate::model::{RobotModel, State};
 use crate::ocp::NbRow;
 use crate::plan::Plan;
 
@@ -335,14 +336,30 @@ impl Controller {
     }
 
     /// The room [m] a cooperative row leaves at horizon step `kk` when the two previous
-    /// plans are in conflict there (nearer than g' + 2 r_p): `LIN_BUFFER` − ½ v̂ dt κ,
-    /// i.e. the robot must move away from its previous plan by up to half of what it can
-    /// reach in κ steps, and at κ = 0 it may come `LIN_BUFFER` nearer (the rows' buffer).
+    /// plans are in conflict there (nearer than g' + 2 r_p): `LIN_BUFFER` − ½ v̂ dt
+    /// (κ − κ_turn)⁺, i.e. the robot must move away from its previous plan by up to half
+    /// of what it can reach in the κ steps left once it has turned round (κ_turn: the
+    /// steps a unicycle needs to turn by π; 0 for an omni robot), and until then it may
+    /// come `LIN_BUFFER` nearer (the rows' buffer). A budget that started at κ = 1 asked
+    /// unicycles facing each other to back off at once: the lossless 16-swap fell back on
+    /// 31 % of its ticks and 6 of 16 arrived, against 19 % and 16 of 16 with the turn.
     /// Both robots of the pair do the same, so the gap at a step κ of a conflict grows by
     /// up to v̂ dt κ a tick (or the deficit, whichever is less); it shrinks by no more
     /// than the two buffers.
     pub(crate) fn restore(&self, kk: usize) -> f64 {
-        crate::ocp::LIN_BUFFER - 0.5 * self.reach_speed() * self.cfg.dt * kk as f64
+        // A unicycle may face the neighbour (v ≥ 0): it turns round before it can move
+        // away, at most π at its turn rate.
+        let turn = match self.cfg.model {
+            RobotModel::Unicycle => {
+                let w = self.cfg.omega_bounds[0]
+                    .abs()
+                    .min(self.cfg.omega_bounds[1].abs());
+                (std::f64::consts::PI / (w * self.cfg.dt).max(1e-9)).ceil()
+            }
+            RobotModel::Omni3(_) => 0.0,
+        };
+        let away = (kk as f64 - turn).max(0.0);
+        crate::ocp::LIN_BUFFER - 0.5 * self.reach_speed() * self.cfg.dt * away
     }
 
     /// The rotation φ [rad] of a cooperative pair's separating plane when the two
