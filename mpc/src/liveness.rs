@@ -241,7 +241,7 @@ impl Controller {
     }
 
     /// Whether the goal lies more than 90° off the heading of a robot at `x` that is
-    /// not parked, more than two settle radii from it (the robot has to turn round:
+    /// outside its parked radius, two settle radii (the robot has to turn round:
     /// with v ≥ 0 a robot that overshot its goal comes back no other way).
     /// Never for an omni robot, which drives in any direction.
     pub(crate) fn goal_behind(&self, x: &State) -> bool {
