@@ -359,23 +359,17 @@ impl Controller {
         // Cut after a QP that solved: the iterate is that QP's rollout (`Ocp::sqp` leaves
         // it so), an SQP iterate that is short of converged, which a warm start may be.
         let usable = !out.failed || (cut && out.sqp_iterations >= 2);
-        let plan = if !usable {
+        if !usable {
             self.stage1_failed = true;
             // The shifted previous warm start, rolled out from the anchor.
             ocp.seed(anchor, &us);
-            Plan {
-                k,
-                states: ocp.states().to_vec(),
-                inputs: ocp.inputs().to_vec(),
-                parked: false,
-            }
-        } else {
-            Plan {
-                k,
-                states: ocp.states().to_vec(),
-                inputs: ocp.inputs().to_vec(),
-                parked: false,
-            }
+        }
+        // A warm start is never published, so it is never flagged parked.
+        let plan = Plan {
+            k,
+            states: ocp.states().to_vec(),
+            inputs: ocp.inputs().to_vec(),
+            parked: false,
         };
         if self.gamma.is_none() {
             let last = plan.state_at(k + n as u64);

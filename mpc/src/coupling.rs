@@ -21,8 +21,8 @@
 //! `Controller::restore(κ)` = `LIN_BUFFER` − ½ v̂ dt (κ − κ_turn)⁺, so each robot moves
 //! away from its previous plan by its half of the deficit where it can reach that far
 //! after turning round, and before that neither moves towards the other (the rows stay
-//! feasible there). A conflict far in the
-//! horizon is so undone before the pair gets there; one near the present does not grow.
+//! feasible there). A conflict far in the horizon is so undone before the pair gets
+//! there; one near the present does not grow.
 //! Obstacle-role neighbours (silent or gone, held where they stop): nᵀ(p_i − p̄_j) ≤
 //! −(g' + r_p + extra), relaxed to the distance the robot already has when it is
 //! nearer (`obstacle_clearance`: a neighbour becomes an obstacle suddenly, nearer
