@@ -37,17 +37,25 @@ fn scenario() -> Scenario {
 }
 
 struct Run {
-    /// Closest true distance between the two robots after the kill [m].
+    /// Closest true distance between two robots after the kill [m].
     min_after_kill: f64,
     /// Closest true distance over the whole run [m].
     min_distance: f64,
-    /// Tick at which robot 1 was within the goal tolerance, if it was.
-    arrived: Option<u64>,
+    /// Per robot, the tick at which it was within the goal tolerance, if it was (the
+    /// dead robot's entry is whatever it is).
+    arrived: Vec<Option<u64>>,
+    /// Fallbacks of the live robots.
     fallbacks: usize,
 }
 
 fn run(kill: u64, last_plan_lost: bool, ticks: u64) -> Run {
-    let s = scenario();
+    run_in(scenario(), kill, last_plan_lost, ticks)
+}
+
+/// The scenario's robots in closed loop; the second robot's agent dies at tick `kill`.
+fn run_in(s: Scenario, kill: u64, last_plan_lost: bool, ticks: u64) -> Run {
+    const DEAD: usize = 1;
+    let n = s.robots.len();
     let cfg = s
         .controller_config()
         .build()
@@ -83,70 +91,77 @@ fn run(kill: u64, last_plan_lost: bool, ticks: u64) -> Run {
         })
         .collect();
     for t in tables.iter_mut() {
-        t.on_presence(1, true, 0);
-        t.on_presence(2, true, 0);
+        for r in &s.robots {
+            t.on_presence(r.id, true, 0);
+        }
     }
     let mut u_alive = [0.0; 3];
     let mut out = Run {
         min_after_kill: f64::INFINITY,
         min_distance: f64::INFINITY,
-        arrived: None,
+        arrived: vec![None; n],
         fallbacks: 0,
     };
     for k in 1..ticks {
-        // Deliver last tick's plans (robot 2's only while it lives).
+        // Deliver last tick's plans (the dead robot's only while it lives).
+        let dead = k > kill + 1 || (k == kill + 1 && last_plan_lost);
         for (i, t) in tables.iter_mut().enumerate() {
             for (j, bytes) in wire.iter().enumerate() {
-                let dead = k > kill + 1 || (k == kill + 1 && last_plan_lost);
-                if i != j && !(j == 1 && dead) {
+                if i != j && !(j == DEAD && dead) {
                     t.on_plan(s.robots[j].id, bytes).expect("a good plan");
                 }
             }
+            if k == kill + 1 {
+                t.on_presence(s.robots[DEAD].id, false, k);
+            }
         }
-        if k == kill + 1 {
-            tables[0].on_presence(2, false, k);
-        }
-        let mut u = [[0.0; 3]; 2];
-        for i in 0..2 {
-            if i == 1 && k > kill {
+        let mut u = vec![[0.0; 3]; n];
+        for i in 0..n {
+            if i == DEAD && k > kill {
                 continue;
             }
             let held = tables[i].for_tick(k);
             let nbs: Vec<Neighbour<'_>> = held.iter().map(TickNeighbour::neighbour).collect();
             let o = ctl[i].step(k, &x[i], &nbs);
-            if i == 0 && matches!(o.status, TickStatus::Fallback(_)) {
+            if matches!(o.status, TickStatus::Fallback(_)) {
                 out.fallbacks += 1;
             }
             u[i] = o.u;
             wire[i] =
                 encode(&PlanMsg::new(tag, s.robots[i].id, k, 0, 0, &o.plan.states).expect("plan"));
         }
-        // Robot 2's body after its agent died: the gateway keeps the last command (of
-        // tick `kill`) until its timeout, counted from the command's arrival, then
-        // commands zero. 10 ms sub-steps, so that the stop lands inside the period.
+        // The dead robot's body: the gateway keeps the last command (of tick `kill`)
+        // until its timeout, counted from the command's arrival, then commands zero.
+        // 10 ms sub-steps, so that the stop lands inside the period.
         if k <= kill {
-            u_alive = u[1];
+            u_alive = u[DEAD];
         }
         let stop_at = kill as f64 * s.dt + LATENCY + TIMEOUT;
-        for i in 0..2 {
+        for i in 0..n {
             for sub in 0..20 {
                 let t = k as f64 * s.dt + sub as f64 * 0.01;
-                let ui = match (i, k > kill) {
-                    (1, true) if t < stop_at => u_alive,
-                    (1, true) => [0.0; 3],
+                let ui = match (i == DEAD, k > kill) {
+                    (true, true) if t < stop_at => u_alive,
+                    (true, true) => [0.0; 3],
                     _ => u[i],
                 };
                 x[i] = step(&x[i], &ui, 0.01, s.integrator);
             }
         }
-        let d = (x[0][0] - x[1][0]).hypot(x[0][1] - x[1][1]);
-        out.min_distance = out.min_distance.min(d);
-        if k > kill {
-            out.min_after_kill = out.min_after_kill.min(d);
-        }
-        let g = s.robots[0].goal;
-        if out.arrived.is_none() && (x[0][0] - g[0]).hypot(x[0][1] - g[1]) <= s.goal_tolerance {
-            out.arrived = Some(k);
+        for i in 0..n {
+            for j in i + 1..n {
+                let d = (x[i][0] - x[j][0]).hypot(x[i][1] - x[j][1]);
+                out.min_distance = out.min_distance.min(d);
+                if k > kill {
+                    out.min_after_kill = out.min_after_kill.min(d);
+                }
+            }
+            let g = s.robots[i].goal;
+            if out.arrived[i].is_none()
+                && (x[i][0] - g[0]).hypot(x[i][1] - g[1]) <= s.goal_tolerance
+            {
+                out.arrived[i] = Some(k);
+            }
         }
     }
     out
@@ -166,13 +181,47 @@ fn a_robot_keeps_clear_of_a_neighbour_that_dies_in_its_way_and_still_arrives() {
             let r = run(kill, lost, 100);
             let line = format!(
             "kill at {kill} (last plan lost: {lost}): closest {:.3} m (after the kill {:.3} m), robot 1 arrived at {:?}, {} fallbacks",
-            r.min_distance, r.min_after_kill, r.arrived, r.fallbacks
+            r.min_distance, r.min_after_kill, r.arrived[0], r.fallbacks
         );
-            if r.min_distance < g_min || r.arrived.is_none() {
+            if r.min_distance < g_min || r.arrived[0].is_none() {
                 bad.push(line.clone());
             }
             report.push(line);
         }
+    }
+    println!("{}", report.join("\n"));
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
+/// The paper's fleet (its obstacles, four robots crossing at the centre) with robot
+/// 2's agent killed on its way: the others must keep g_min from it and still arrive,
+/// though it may stop in their way for good (a silent robot stands for good and ranks
+/// first in the yielding order, so a robot that waits beside it backs off: the
+/// `tubefleet_mpc` liveness docs). As `fleet_run`'s killed-agent test, in lock step.
+#[test]
+fn the_paper_fleet_gets_round_a_robot_whose_agent_dies_on_its_way() {
+    let path = format!(
+        "{}/../deploy/scenarios/paper-sim.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let s = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let mut report = Vec::new();
+    let mut bad = Vec::new();
+    let kills: Vec<u64> = std::env::var("KILL")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .map_or((2..=14).step_by(2).collect(), |k| vec![k]);
+    for kill in kills {
+        let r = run_in(s.clone(), kill, false, 150);
+        let line = format!(
+            "kill at {kill}: closest {:.3} m, arrived {:?}, {} fallbacks",
+            r.min_distance, r.arrived, r.fallbacks
+        );
+        let lost = (0..s.robots.len()).any(|i| i != 1 && r.arrived[i].is_none());
+        if r.min_distance < s.g_min || lost {
+            bad.push(line.clone());
+        }
+        report.push(line);
     }
     println!("{}", report.join("\n"));
     assert!(bad.is_empty(), "{}", bad.join("\n"));

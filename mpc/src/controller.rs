@@ -108,6 +108,9 @@ pub struct Controller {
     /// [`Controller::settle_radius`] [m].
     pub(crate) settle: f64,
     pub(crate) nb_rows: Vec<Option<NbRow>>,
+    /// This tick's coupled neighbours that are not late: their plans' positions at
+    /// κ = 0..=N (what the fallback brakes before, `Controller::brake_before_conflict`).
+    pub(crate) nb_paths: Vec<Vec<[f64; 2]>>,
     /// The connectivity partners of this robot ([`crate::connectivity`]).
     pub(crate) conn_partners: Vec<u32>,
     /// Their cones of this tick, `[κ · partners + slot]`.
@@ -231,6 +234,7 @@ impl Controller {
             hold_for: Vec::new(),
             settle: tube.r_p.max(0.25 * step),
             nb_rows: vec![None; (c.horizon + 1) * ROWS_PER_NEIGHBOUR * c.max_neighbours],
+            nb_paths: Vec::new(),
             conn_rows: vec![None; (c.horizon + 1) * partners.len()],
             conn_partners: partners,
             rh_terms: vec![[0.0; 2]; c.horizon + 1],
@@ -402,6 +406,7 @@ impl Controller {
         if !x.iter().all(|v| v.is_finite()) {
             // No rows this tick: the fallback follows the shifted plan unchecked.
             self.nb_rows.iter_mut().for_each(|r| *r = None);
+            self.nb_paths.clear();
             self.late.clear();
             self.hold_for.clear();
             return self.fallback(
@@ -510,11 +515,16 @@ impl Controller {
             Some(p) if p.is_finite() => p.shifted(k).inputs,
             _ => Vec::new(),
         };
-        let warm_states: Vec<State> = warm_start
-            .as_ref()
-            .map(|w| w.states.clone())
-            .unwrap_or_default();
-        let turning_round = reseeded && self.goal_behind(x);
+        // The consistency box (18d) keeps Stage 2 near the Stage-1 warm start, which
+        // heads for the goal; a yield heads for its subgoal, so its box is centred on the
+        // SQP's own iterate instead (an empty warm start). Kept, the box held a unicycle
+        // that yields within 0.6 rad of a heading that faces the neighbour: it turned to
+        // and fro where it stood for the whole yield.
+        let warm_states: Vec<State> = match warm_start.as_ref() {
+            Some(w) if !escaping => w.states.clone(),
+            _ => Vec::new(),
+        };
+        let turning_round = reseeded && self.goal_behind(x, &goal);
         let ocp = &mut self.stage2_ocp;
         ocp.qp_mut().set_deadline(deadline.cloned());
         ocp.seed(x0, &us0);
@@ -589,7 +599,7 @@ impl Controller {
         }
         let ocp = &mut self.stage2_ocp;
         if cold && !out.failed && out.max_safe_slack <= SLACK_TOL {
-            Self::turn_first(ocp, &self.cfg, self.settle, self.goal, &data, &mut out);
+            Self::turn_first(ocp, &self.cfg, self.settle, goal, &data, &mut out);
         }
         let mut report = StageReport::from_sqp(&out);
         report.over_budget = any_cut;

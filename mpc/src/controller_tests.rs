@@ -379,3 +379,85 @@ fn a_conflict_between_two_plans_far_in_the_horizon_is_undone_before_it_is_reache
         );
     }
 }
+
+/// A robot whose corridor a silent robot (its agent gone, held where its gateway
+/// stopped it: an obstacle-role neighbour) closes: the silent robot will never move,
+/// so it stands for good and ranks first, and the robot that waits in front of it
+/// yields (backs off), instead of standing there for good. It never comes nearer than
+/// the separation the obstacle role asks for.
+#[test]
+fn a_robot_waiting_in_front_of_a_silent_robot_backs_off() {
+    let cfg = ControllerConfig::builder()
+        .workspace([[0.0, 0.3], [2.5, 0.7]])
+        .obstacles(Vec::new())
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut c = Controller::new(&cfg, 2, [2.2, 0.5, 0.0]).unwrap_or_else(|e| panic!("{e}"));
+    let dead = [1.2, 0.5, std::f64::consts::PI];
+    let mut x = [0.3, 0.5, 0.0];
+    let distance = |x: &State| (x[0] - dead[0]).hypot(x[1] - dead[1]);
+    let mut nearest = distance(&x);
+    let mut first_yield = None;
+    let mut before = 0.0;
+    let mut farthest_in_yield: f64 = 0.0;
+    for k in 0..60 {
+        let plan = Plan::stationary(k, dead, cfg.horizon());
+        let nbs = [Neighbour {
+            id: 7,
+            plan: &plan,
+            role: NeighbourRole::Obstacle { extra_margin: 0.0 },
+        }];
+        let out = c.step(k, &x, &nbs);
+        if out.yielding.contains(&7) {
+            if first_yield.is_none() {
+                first_yield = Some(k);
+                before = distance(&x);
+            }
+            farthest_in_yield = farthest_in_yield.max(distance(&x));
+        }
+        x = cfg.model().step(&x, &out.u, cfg.dt(), cfg.integrator());
+        nearest = nearest.min(distance(&x));
+    }
+    let k = first_yield.unwrap_or_else(|| panic!("never yielded to the silent robot"));
+    assert!(k < 30, "yielded only at tick {k}");
+    assert!(
+        farthest_in_yield > before + 0.1,
+        "did not back off: {before:.3} m then at most {farthest_in_yield:.3} m"
+    );
+    assert!(nearest >= cfg.g_min(), "came to {nearest:.3} m");
+}
+
+/// A neighbour that stopped where its plan did not say (its tracking was lost: it
+/// publishes a plan standing where it is) stands on this robot's previous plan. The
+/// fallback must not follow that plan into it: it stops before its first step nearer
+/// than the separation two plans keep (and nearer than the step before). With the
+/// neighbour rows alone it drove on until κ_turn, to 0.2 m of the stopped robot.
+#[test]
+fn a_fallback_does_not_follow_its_old_plan_into_a_neighbour_that_stopped_on_it() {
+    let cfg = ControllerConfig::builder()
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut c = Controller::new(&cfg, 1, [2.0, 1.0, 0.0]).unwrap_or_else(|e| panic!("{e}"));
+    let n = cfg.horizon;
+    let own = rolled(&c, [0.5, 1.0, 0.0], vec![[0.5, 0.0, 0.0]; n]);
+    let stopped = Plan::stationary(1, [1.0, 1.0, std::f64::consts::PI], n);
+    c.prev = Some(own.clone());
+    let x = own.state_at(1);
+    let nbs = [cooperative(2, &stopped)];
+    c.neighbour_rows(1, &x, &nbs);
+    let plan = c.brake_before_conflict(own.shifted(1));
+    let need = c.g_prime + 2.0 * c.tube.r_p;
+    let now = (x[0] - 1.0).hypot(x[1] - 1.0);
+    let nearest = plan
+        .states
+        .iter()
+        .map(|s| (s[0] - 1.0).hypot(s[1] - 1.0))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        nearest >= need.min(now) - 1e-9,
+        "drove to {nearest:.3} m of the stopped robot (now {now:.3} m, separation {need:.3} m)"
+    );
+    // It brakes no earlier than it has to: one more step would be too near.
+    let stop = plan.states.last().copied().unwrap_or(x);
+    assert!((stop[0] + 0.1 - 1.0).abs() < need, "stopped at {stop:?}");
+}

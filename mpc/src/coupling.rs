@@ -139,6 +139,7 @@ impl Controller {
         let n = c.horizon;
         let m = c.max_neighbours;
         self.nb_rows.iter_mut().for_each(|r| *r = None);
+        self.nb_paths.clear();
         self.rh_terms.iter_mut().for_each(|r| *r = [0.0; 2]);
         self.late.clear();
         self.hold_for.clear();
@@ -210,6 +211,14 @@ impl Controller {
                 }
                 continue;
             }
+            self.nb_paths.push(
+                (0..=n as u64)
+                    .map(|i| {
+                        let p = nb.plan.state_at(k + i);
+                        [p[0], p[1]]
+                    })
+                    .collect(),
+            );
             let d0 = {
                 let pj = nb.plan.state_at(k);
                 [pj[0] - p_own0[0], pj[1] - p_own0[1]]
@@ -448,18 +457,41 @@ impl Controller {
     }
 
     /// The fallback plan: `shifted` up to its last step that keeps this tick's neighbour
-    /// rows, then stopped there (u = 0; a unicycle can stop at once). The shifted plan
-    /// keeps the rows of cooperative neighbours by construction, but not those of a
-    /// neighbour that has just become an obstacle somewhere its old plan did not go —
-    /// following it would drive into that robot.
+    /// rows and does not drive into a neighbour's newest plan, then stopped there (u = 0;
+    /// a unicycle can stop at once). The shifted plan keeps the rows of cooperative
+    /// neighbours by construction, but not those of a neighbour that has just become an
+    /// obstacle somewhere its old plan did not go — following it would drive into that
+    /// robot. Nor does it keep clear of a cooperative neighbour that broke its own plan
+    /// (it stopped when its tracking was lost, or braked out of a fallback): the two
+    /// previous plans then conflict, the rows only undo that from κ_turn on
+    /// (`Controller::restore`), and a robot that falls back tick after tick would follow
+    /// its old plan into the stopped one (two robots at 0.22 m, g_min 0.25, in a lossy
+    /// 8-swap). So the plan also stops before its first step that comes nearer to a
+    /// neighbour's plan than the separation two plans keep (g' + 2 r_p) and nearer than
+    /// the step before: it may leave a conflict, not drive deeper into one.
     pub(crate) fn brake_before_conflict(&self, mut plan: Plan) -> Plan {
         let m = ROWS_PER_NEIGHBOUR * self.cfg.max_neighbours;
         let n = plan.inputs.len();
+        let sep = self.g_prime + 2.0 * self.tube.r_p;
+        let gap = |kk: usize, path: &[[f64; 2]], p: &State| {
+            let q = path
+                .get(kk)
+                .or(path.last())
+                .copied()
+                .unwrap_or([f64::INFINITY; 2]);
+            (p[0] - q[0]).hypot(p[1] - q[1])
+        };
         let breaks = |kk: usize, p: &State| {
-            self.nb_rows[kk * m..(kk + 1) * m]
-                .iter()
-                .flatten()
-                .any(|r| r.n[0] * p[0] + r.n[1] * p[1] > r.rhs + BRAKE_TOL)
+            let nearer = kk >= 1
+                && self.nb_paths.iter().any(|path| {
+                    let d = gap(kk, path, p);
+                    d < sep && d < gap(kk - 1, path, &plan.states[kk - 1]) - BRAKE_TOL
+                });
+            nearer
+                || self.nb_rows[kk * m..(kk + 1) * m]
+                    .iter()
+                    .flatten()
+                    .any(|r| r.n[0] * p[0] + r.n[1] * p[1] > r.rhs + BRAKE_TOL)
         };
         let Some(first) = (0..=n).find(|&kk| breaks(kk, &plan.states[kk])) else {
             return plan;

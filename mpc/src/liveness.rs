@@ -20,11 +20,18 @@
 //! goal, or its plan is parked; a coupled neighbour *stands* when its plan's position
 //! moved less than 5 mm in a tick and its plan is not parked. Robots are ranked: every
 //! unparked robot above every parked one, then by id, lower first
-//! (`Controller::outranks`). A robot that has waited for 1 s next to (within the coupled
-//! separation plus 0.15 m) a neighbour that has stood as long and outranks it *yields*
-//! for 6 ticks: it drives towards a subgoal 0.4 m straight away from the neighbours it
-//! yields to, with the terminal ball relaxed and every safety row kept; then it takes
-//! its goal again. The inputs are the robot's own progress and the plans it received:
+//! (`Controller::outranks`); a silent robot (an obstacle-role neighbour: its agent is
+//! gone or silent, and it is held where its gateway stops it) always stands and ranks
+//! above all: it will not move out of anyone's way. A robot that has waited for 1 s next
+//! to (within the coupled separation plus 0.15 m) a neighbour that has stood as long and
+//! outranks it *yields* for 6 ticks: it drives towards a subgoal 0.4 m straight away from
+//! the neighbours it yields to (held inside the workspace as Stage 2 tightens it), with
+//! the terminal ball relaxed and every safety row kept; then it takes its goal again.
+//! Stage 2 of a yield is not held in the consistency box (18d) around the Stage-1 warm
+//! start, which heads for the goal, not the subgoal (the box is centred on its own
+//! iterate), and its seeding turns a unicycle first when the subgoal is behind it: held
+//! in the box, a unicycle that yielded turned to and fro where it stood.
+//! The inputs are the robot's own progress and the plans it received:
 //! ids and the parked flag travel with every plan, so the two robots of a pair agree on
 //! who yields without a message of their own. Only the goal of one tick changes, never
 //! a safety row, so the safety arguments hold whatever the order decides.
@@ -37,9 +44,14 @@
 //! Stage 2 and the re-seeds below handle (the tilt keeps acting on the robots that
 //! still move). So r makes progress until it arrives; there it parks and drops to the
 //! bottom of the order, and the next unparked robot takes its place. By induction over
-//! the unparked robots, each gets its turn. The argument assumes what it cannot
-//! enforce, and these are where a run can still fail: a yielding robot has room behind
-//! it to leave (it keeps its safety rows, so in a dead end it stays); the obstacles
+//! the unparked robots, each gets its turn. A silent robot is part of the room for this
+//! argument (it never arrives, so the induction runs over the live robots): a robot that
+//! waits beside it backs off and comes again from elsewhere, where the re-seeds choose
+//! the side, which is a new start for the SQP, not a proof that it gets round; the stall
+//! escape that yielding replaced did the same beside any neighbour. The argument
+//! assumes what it cannot enforce, and these are where a run can still fail: a
+//! yielding robot has room behind it to leave (it keeps its safety rows, so in a dead
+//! end it stays); the obstacles
 //! alone do not trap r (a local solution the re-seeds do not leave); a robot that
 //! yielded and came back does not close r's way again for good (it waits 1 s before it
 //! can yield again, and r outranks it each time); and under plan loss each of these
@@ -240,15 +252,16 @@ impl Controller {
         (d > ARRIVAL_RADIUS && vmax < slow) || (waits && d0 > 4.0 * self.settle)
     }
 
-    /// Whether the goal lies more than 90° off the heading of a robot at `x` that is
-    /// outside its parked radius, two settle radii (the robot has to turn round:
-    /// with v ≥ 0 a robot that overshot its goal comes back no other way).
+    /// Whether `goal` (this tick's: the goal, or a yield's subgoal) lies more than 90°
+    /// off the heading of a robot at `x` that is outside its parked radius, two settle
+    /// radii (the robot has to turn round: with v ≥ 0 a robot that overshot its goal,
+    /// or yields away from the way it faces, gets there no other way).
     /// Never for an omni robot, which drives in any direction.
-    pub(crate) fn goal_behind(&self, x: &State) -> bool {
+    pub(crate) fn goal_behind(&self, x: &State, goal: &State) -> bool {
         if self.cfg.model != RobotModel::Unicycle {
             return false;
         }
-        let (dx, dy) = (self.goal[0] - x[0], self.goal[1] - x[1]);
+        let (dx, dy) = (goal[0] - x[0], goal[1] - x[1]);
         dx.hypot(dy) > 2.0 * self.settle
             && model::wrap_angle(dy.atan2(dx) - x[2]).abs() > std::f64::consts::FRAC_PI_2
     }
@@ -285,14 +298,27 @@ impl Controller {
             0
         };
         let mut still = BTreeMap::new();
+        let mut silent = Vec::new();
         for nb in neighbours.iter().filter(|nb| coupled.contains(&nb.id)) {
+            // A silent neighbour comes as an obstacle where it was held (and, while its
+            // token is there, also as late): that entry is the one that stands.
+            if matches!(nb.role, NeighbourRole::Late { .. }) && still.contains_key(&nb.id) {
+                continue;
+            }
             let s = nb.plan.state_at(k);
             let p = [s[0], s[1]];
             let stood = match self.nb_still.get(&nb.id) {
                 Some((q, n)) if (p[0] - q[0]).hypot(p[1] - q[1]) < STILL_STEP => n + 1,
                 _ => 0,
             };
-            let stands = !nb.plan.parked && matches!(nb.role, NeighbourRole::Cooperative);
+            let stands = match nb.role {
+                NeighbourRole::Cooperative => !nb.plan.parked,
+                NeighbourRole::Obstacle { .. } => {
+                    silent.push(nb.id);
+                    true
+                }
+                NeighbourRole::Late { .. } => false,
+            };
             still.insert(nb.id, (p, if stands { stood } else { 0 }));
         }
         self.nb_still = still;
@@ -304,7 +330,7 @@ impl Controller {
                 .filter(|(id, (p, n))| {
                     *n >= WAIT_TICKS
                         && (p[0] - x[0]).hypot(p[1] - x[1]) < close
-                        && self.outranks(**id, parked)
+                        && (silent.contains(id) || self.outranks(**id, parked))
                 })
                 .map(|(id, _)| *id)
                 .collect();
@@ -341,10 +367,15 @@ impl Controller {
             RobotModel::Unicycle => uy.atan2(ux),
             RobotModel::Omni3(_) => g[2],
         };
+        // Inside the workspace as Stage 2 tightens it: a subgoal beyond a wall pulls the
+        // robot into the wall, where it turns to and fro and stays in the way.
+        let w = self.cfg.workspace;
+        let m = self.tube.r_p;
+        let inside = |v: f64, c: usize| v.clamp(w[0][c] + m, (w[1][c] - m).max(w[0][c] + m));
         (
             [
-                x[0] + YIELD_DISTANCE * ux,
-                x[1] + YIELD_DISTANCE * uy,
+                inside(x[0] + YIELD_DISTANCE * ux, 0),
+                inside(x[1] + YIELD_DISTANCE * uy, 1),
                 heading,
             ],
             None,
@@ -364,7 +395,7 @@ impl Controller {
     /// is parked) in the yielding order: every unparked robot outranks every parked one,
     /// and among the unparked the lower id ranks first. Only standing, unparked
     /// neighbours are asked, so the order is total among the robots that can be
-    /// yielded to.
+    /// yielded to; a silent neighbour ranks above all and is not asked (`yield_goal`).
     pub(crate) fn outranks(&self, id: u32, parked: bool) -> bool {
         parked || id < self.id
     }
