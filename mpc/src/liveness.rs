@@ -51,8 +51,8 @@
 //! escape that yielding replaced did the same beside any neighbour. The argument
 //! assumes what it cannot enforce, and these are where a run can still fail: a
 //! yielding robot has room behind it to leave (it keeps its safety rows, so in a dead
-//! end it stays); the obstacles
-//! alone do not trap r (a local solution the re-seeds do not leave); a robot that
+//! end it stays); the obstacles alone do not trap r (a local solution the re-seeds do
+//! not leave); a robot that
 //! yielded and came back does not close r's way again for good (it waits 1 s before it
 //! can yield again, and r outranks it each time); and under plan loss each of these
 //! judgements is made on plans as old as the plans missed. A robot cannot tell whether
