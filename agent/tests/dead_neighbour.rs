@@ -14,12 +14,17 @@ use tubefleet_proto::{encode, fleet_tag, PlanMsg};
 const TIMEOUT: f64 = 0.5;
 const LATENCY: f64 = 0.05;
 
-fn scenario() -> Scenario {
+/// deploy/scenarios/paper-sim.toml as it is.
+fn paper_sim() -> Scenario {
     let path = format!(
         "{}/../deploy/scenarios/paper-sim.toml",
         env!("CARGO_MANIFEST_DIR")
     );
-    let mut s = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    Scenario::from_file(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+fn scenario() -> Scenario {
+    let mut s = paper_sim();
     s.obstacles.clear();
     s.robots = vec![
         RobotSpec {
@@ -200,11 +205,7 @@ fn a_robot_keeps_clear_of_a_neighbour_that_dies_in_its_way_and_still_arrives() {
 /// `tubefleet_mpc` liveness docs). As `fleet_run`'s killed-agent test, in lock step.
 #[test]
 fn the_paper_fleet_gets_round_a_robot_whose_agent_dies_on_its_way() {
-    let path = format!(
-        "{}/../deploy/scenarios/paper-sim.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let s = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let s = paper_sim();
     let mut report = Vec::new();
     let mut bad = Vec::new();
     let kills: Vec<u64> = std::env::var("KILL")
