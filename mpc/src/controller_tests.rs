@@ -431,7 +431,7 @@ fn a_robot_waiting_in_front_of_a_silent_robot_backs_off() {
 /// publishes a plan standing where it is) stands on this robot's previous plan. The
 /// fallback must not follow that plan into it: it stops before its first step nearer
 /// than the separation two plans keep (and nearer than the step before). With the
-/// neighbour rows alone it drove on until κ_turn, to 0.2 m of the stopped robot.
+/// neighbour rows alone it drove on until κ_turn, to 0.1 m of the stopped robot.
 #[test]
 fn a_fallback_does_not_follow_its_old_plan_into_a_neighbour_that_stopped_on_it() {
     let cfg = ControllerConfig::builder()
