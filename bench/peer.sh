@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The CasADi+IPOPT peer benchmark (docs/benchmarks.md), one command:
 #
-#   bench/peer.sh [SCENARIO] [--ticks T]
+#   bench/peer.sh [SCENARIO] [--ticks T] [--solver clarabel|ipm]
 #
 # builds `fleet` in release, runs `fleet bench SCENARIO --threads 1` and then
 # bench/casadi_peer.py on the same scenario file in the same run, and prints both sets of
@@ -15,9 +15,11 @@ cd "$(dirname "$0")/.."
 
 scenario=deploy/scenarios/paper-sim.toml
 ticks=()
+solver=()
 while [ $# -gt 0 ]; do
     case "$1" in
         --ticks) ticks=(--ticks "$2"); shift 2 ;;
+        --solver) solver=(--solver "$2"); shift 2 ;;
         -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
         *) scenario=$1; shift ;;
     esac
@@ -40,12 +42,12 @@ out=${PEER_OUT:-$(mktemp -d)}
 mkdir -p "$out"
 
 echo "== machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores; $(date -u +%FT%TZ)"
-echo "== fleet bench $scenario ${ticks[*]:+${ticks[*]} }--threads 1"
-"$fleet" bench "$scenario" "${ticks[@]}" --threads 1 --json > "$out/fleet.json"
+echo "== fleet bench $scenario ${ticks[*]:+${ticks[*]} }${solver[*]:+${solver[*]} }--threads 1"
+"$fleet" bench "$scenario" "${ticks[@]}" "${solver[@]}" --threads 1 --json > "$out/fleet.json"
 "$py" - "$out/fleet.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))
-print(f"{r['scenario']}: {r['robots']} robots, N = {r['horizon']}, {r['ticks']} ticks, "
+print(f"{r['scenario']} ({r['solver']} QP solver): {r['robots']} robots, N = {r['horizon']}, {r['ticks']} ticks, "
       f"{r['samples']} samples per stage, {r['threads']} thread(s), fallback ticks {r['fallback_ticks']}")
 for name, key in [("stage 1", "stage1"), ("stage 2", "stage2"), ("stage 1 + stage 2", "total")]:
     q = r["solve_ms"][key]

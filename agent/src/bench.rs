@@ -59,6 +59,9 @@ pub struct BenchReport {
     /// Controller (`di-dtmpc` or `dmpc`).
     #[serde(with = "crate::scenario::ControllerKindDef")]
     pub controller: crate::scenario::ControllerKind,
+    /// QP solver (`clarabel` or `ipm`).
+    #[serde(with = "crate::scenario::BackendDef")]
+    pub solver: crate::scenario::Backend,
     /// Robots simulated.
     pub robots: usize,
     /// Horizon N.
@@ -241,6 +244,7 @@ pub fn run(
     Ok(BenchReport {
         scenario: sc.name.clone(),
         controller: sc.controller,
+        solver: sc.solver,
         robots: sc.robots.len(),
         horizon: sc.horizon,
         ticks: sc.ticks(),
@@ -266,9 +270,10 @@ impl std::fmt::Display for BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "{} ({}): {} robots, horizon N = {}, {} ticks, {} samples per stage, {} thread{}",
+            "{} ({}, {} QP solver): {} robots, horizon N = {}, {} ticks, {} samples per stage, {} thread{}",
             self.scenario,
             crate::report::controller_name(self.controller),
+            self.solver.name(),
             self.robots,
             self.horizon,
             self.ticks,

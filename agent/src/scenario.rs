@@ -16,8 +16,8 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+pub use tubefleet_mpc::{Backend, ControllerKind, Integrator, Obstacle, Stage2Init};
 use tubefleet_mpc::{Connectivity, ControllerConfig, ControllerConfigBuilder, Omni3, RobotModel};
-pub use tubefleet_mpc::{ControllerKind, Integrator, Obstacle, Stage2Init};
 
 // The file's names of the controller's enums and the obstacle table, for serde
 // (`remote`: the compiler checks these mirrors against the controller crate's types).
@@ -46,6 +46,15 @@ enum Stage2InitDef {
     Stage1,
     #[serde(rename = "shifted")]
     Shifted,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(remote = "Backend")]
+pub(crate) enum BackendDef {
+    #[serde(rename = "clarabel")]
+    Clarabel,
+    #[serde(rename = "ipm")]
+    Ipm,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -156,6 +165,10 @@ pub struct Scenario {
     /// method) or Stage 2's shifted previous plan. DI-DTMPC only.
     #[serde(default = "default_stage2_init", with = "Stage2InitDef")]
     pub stage2_init: Stage2Init,
+    /// The QP solver of every stage: `"clarabel"` (default) or `"ipm"`, tubefleet's
+    /// interior point on the reduced KKT system (`tubefleet_mpc::ipm`).
+    #[serde(default, with = "BackendDef")]
+    pub solver: Backend,
     /// Discretisation of eq. (2).
     #[serde(default = "default_integrator", with = "IntegratorDef")]
     pub integrator: Integrator,
@@ -275,6 +288,7 @@ impl Scenario {
             .kind(self.controller)
             .model(self.robot_model())
             .stage2_init(self.stage2_init)
+            .solver(self.solver)
             .integrator(self.integrator)
             .dt(self.dt)
             .horizon(self.horizon)

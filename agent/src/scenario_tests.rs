@@ -128,6 +128,21 @@ fn base_and_defaults() {
     assert_eq!(s.consistency, [0.35, 0.35, 0.6]);
     assert_eq!(s.ticks(), 10);
     assert_eq!((s.solve_budget, s.solve_budget()), (None, 0.1));
+    assert_eq!(s.solver, tubefleet_mpc::Backend::Clarabel);
+}
+
+#[test]
+fn the_qp_solver_is_chosen_by_name_and_a_wrong_one_is_named() {
+    let s = Scenario::from_toml_str(&with("dt = 0.2", "dt = 0.2\nsolver = \"ipm\""))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(s.solver, tubefleet_mpc::Backend::Ipm);
+    let cfg = s
+        .controller_config()
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(cfg.solver(), tubefleet_mpc::Backend::Ipm);
+    let e = parse_error(&with("dt = 0.2", "dt = 0.2\nsolver = \"osqp\""));
+    assert!(e.contains("osqp") && e.contains("clarabel"), "{e}");
 }
 
 #[test]

@@ -188,7 +188,20 @@ fn bench_prints_median_p99_max_of_both_stages() {
     assert!(o.status.success(), "stderr: {}", text(&o.stderr));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["robots"], 4);
+    assert_eq!(j["solver"], "clarabel");
     assert!(j["solve_ms"]["total"]["median"].is_number());
+    let o = fleet(&["bench", "--ticks", "2", "--solver", "ipm", "--json"]);
+    assert!(o.status.success(), "stderr: {}", text(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["solver"], "ipm");
+    assert_eq!(j["samples"], 8);
+    let o = fleet(&["bench", "--ticks", "1", "--solver", "osqp"]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("unknown QP solver \"osqp\""),
+        "{}",
+        text(&o.stderr)
+    );
     let o = fleet(&["bench", "--ticks", "0"]);
     assert!(!o.status.success());
     assert!(text(&o.stderr).contains("ticks"));

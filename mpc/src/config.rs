@@ -17,6 +17,7 @@
 //! ```
 
 use crate::model::{Integrator, RobotModel};
+use crate::qp::Backend;
 
 /// Which controller runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -140,6 +141,7 @@ pub struct ControllerConfig {
     pub(crate) relaxable: Option<f64>,
     pub(crate) stage2_init: Stage2Init,
     pub(crate) connectivity: Option<Connectivity>,
+    pub(crate) solver: Backend,
 }
 
 impl ControllerConfig {
@@ -176,6 +178,7 @@ impl ControllerConfig {
                 relaxable: None,
                 stage2_init: Stage2Init::Shifted,
                 connectivity: None,
+                solver: Backend::Clarabel,
             },
         }
     }
@@ -248,6 +251,10 @@ impl ControllerConfig {
     /// Where Stage 2's SQP starts.
     pub fn stage2_init(&self) -> Stage2Init {
         self.stage2_init
+    }
+    /// The QP solver of every stage.
+    pub fn solver(&self) -> Backend {
+        self.solver
     }
     /// The connectivity requirement, if any.
     pub fn connectivity(&self) -> Option<&Connectivity> {
@@ -335,6 +342,8 @@ impl ControllerConfigBuilder {
         stage2_init: Stage2Init;
         /// Pairs held within a distance (`connectivity`); `None`: none.
         connectivity: Option<Connectivity>;
+        /// The QP solver of every stage (`solver`).
+        solver: Backend;
     }
 
     /// Checks every value and returns the configuration.

@@ -174,6 +174,7 @@ impl Controller {
             // relaxed to wherever its anchor is (Stage 2's nominal may legitimately be
             // nearer than δ). Stage 2 and DMPC get the configured bound below.
             relaxable: f64::INFINITY,
+            solver: c.solver,
         };
         let relaxable = c.relaxable.unwrap_or(tube.r_p);
         let dmpc_margin = c.disturbance[0].hypot(c.disturbance[1]) + crate::ocp::ROLLOUT_TOL;

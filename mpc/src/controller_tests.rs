@@ -461,3 +461,73 @@ fn a_fallback_does_not_follow_its_old_plan_into_a_neighbour_that_stopped_on_it()
     let stop = plan.states.last().copied().unwrap_or(x);
     assert!((stop[0] + 0.1 - 1.0).abs() < need, "stopped at {stop:?}");
 }
+
+/// Two robots swapping across the room past an obstacle, each QP of the run (Stage 1 and
+/// Stage 2, SQP iterations included) solved by Clarabel and again by the IPM on the same
+/// data: the same plans within the tolerances of the two stages' settings.
+#[test]
+fn both_qp_backends_give_the_same_plans_on_the_qps_of_a_swap() {
+    use std::f64::consts::{FRAC_PI_4, PI};
+    let cfg = ControllerConfig::builder()
+        .obstacles(vec![Obstacle {
+            center: [1.0, 1.1],
+            radius: 0.1,
+        }])
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let (ga, gb) = ([1.8, 1.8, FRAC_PI_4], [0.2, 0.2, FRAC_PI_4 - PI]);
+    let mut a = Controller::new(&cfg, 1, ga).unwrap_or_else(|e| panic!("{e}"));
+    let mut b = Controller::new(&cfg, 2, gb).unwrap_or_else(|e| panic!("{e}"));
+    let (mut xa, mut xb) = (START, [1.8, 1.8, FRAC_PI_4 - PI]);
+    let (mut pa, mut pb): (Option<Plan>, Option<Plan>) = (None, None);
+    crate::qp::cross_check();
+    for k in 0..30 {
+        let na: Vec<_> = pb.iter().map(|p| cooperative(2, p)).collect();
+        let nb: Vec<_> = pa.iter().map(|p| cooperative(1, p)).collect();
+        let oa = a.step(k, &xa, &na);
+        let ob = b.step(k, &xb, &nb);
+        xa = cfg.model().step(&xa, &oa.u, cfg.dt(), cfg.integrator());
+        xb = cfg.model().step(&xb, &ob.u, cfg.dt(), cfg.integrator());
+        (pa, pb) = (Some(oa.plan), Some(ob.plan));
+    }
+    let log = crate::qp::cross_check_take();
+    // States and inputs: 5 columns a step and x_N; the slacks after them.
+    let traj = 5 * cfg.horizon() + 3;
+    // Largest difference per column of a step (x, y, θ, v, ω), Stage 1 and Stage 2.
+    let (mut worst, mut count) = ([[0.0_f64; 5]; 2], [0; 2]);
+    for (sc, zc, si, zi) in &log {
+        assert_eq!(sc, si, "the backends disagree on whether a QP solved");
+        if *sc != crate::qp::QpStatus::Solved {
+            continue;
+        }
+        // Stage 2's QP has the consistency slacks, one a step: more columns.
+        let stage = usize::from(zc.len() > traj + 2);
+        count[stage] += 1;
+        for (j, (p, q)) in zc[..traj].iter().zip(&zi[..traj]).enumerate() {
+            worst[stage][j % 5] = worst[stage][j % 5].max((p - q).abs());
+        }
+    }
+    eprintln!(
+        "Stage 1: {} QPs, largest differences (x, y, θ, v, ω) {:?}",
+        count[0],
+        worst[0].map(|d| (d * 1e5).round() / 1e5)
+    );
+    eprintln!(
+        "Stage 2: {} QPs, {:?}",
+        count[1],
+        worst[1].map(|d| (d * 1e5).round() / 1e5)
+    );
+    let (n1, n2) = (count[0], count[1]);
+    assert!(n1 >= 30 && n2 >= 30, "{n1} {n2}");
+    // Stage 1 stops at 1e-5 (a warm start), Stage 2 at 1e-7: positions within 5 mm and
+    // 0.5 mm, headings and inputs within 0.01 and 0.005 (rad, m/s, rad/s).
+    for (stage, pos, rest) in [(0, 5e-3, 1e-2), (1, 5e-4, 5e-3)] {
+        let w = worst[stage];
+        assert!(w[0] < pos && w[1] < pos, "Stage {}: {w:?}", stage + 1);
+        assert!(
+            w[2..].iter().all(|d| *d < rest),
+            "Stage {}: {w:?}",
+            stage + 1
+        );
+    }
+}

@@ -144,6 +144,8 @@ pub struct OcpSpec {
     /// How far [m] an obstacle radius or workspace side may be relaxed towards the
     /// anchor when the anchor is already inside it (see [`Ocp::obstacle_radius`]).
     pub relaxable: f64,
+    /// The QP solver.
+    pub solver: crate::qp::Backend,
 }
 
 /// One connectivity row at one step: ‖p − centre‖ ≤ radius (a second-order cone).
@@ -299,12 +301,14 @@ impl Ocp {
                 + if cons { CONS_SLOTS * n } else { 0 },
             soc3: 1 + usize::from(!fixed) + safe_steps * spec.conn_slots,
         };
+        let mut qp = if spec.kind == Kind::Stage1 {
+            SparseQp::with_settings(nvar, cones, crate::qp::warm_start_settings())
+        } else {
+            SparseQp::new(nvar, cones)
+        };
+        qp.set_backend(spec.solver);
         Self {
-            qp: if spec.kind == Kind::Stage1 {
-                SparseQp::with_settings(nvar, cones, crate::qp::warm_start_settings())
-            } else {
-                SparseQp::new(nvar, cones)
-            },
+            qp,
             lin: vec![([0.0; 3], [[0.0; 3]; 3], [[0.0; 3]; 3]); n],
             local: Vec::with_capacity(2 * spec.obstacles.len() + 4),
             us_start: vec![[0.0; 3]; n],

@@ -22,6 +22,7 @@ fn spec(kind: Kind, relaxable: f64) -> OcpSpec {
         consistency: [0.3; 3],
         tube: (0.02, 0.1),
         relaxable,
+        solver: crate::qp::Backend::default(),
     }
 }
 

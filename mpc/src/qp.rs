@@ -24,6 +24,58 @@ use clarabel::solver::{
 };
 
 use crate::deadline::Deadline;
+use crate::ipm::{Ipm, IpmSettings};
+
+/// QPs solved by both backends in this thread (tests only, see [`cross_check`]).
+#[cfg(test)]
+type CrossLog = Vec<(QpStatus, Vec<f64>, QpStatus, Vec<f64>)>;
+
+#[cfg(test)]
+thread_local! {
+    static CROSS: std::cell::RefCell<Option<CrossLog>> = const { std::cell::RefCell::new(None) };
+}
+
+/// From now on, every QP this thread solves with Clarabel is solved again with the IPM
+/// on the same data; [`cross_check_take`] returns (Clarabel's status and solution, the
+/// IPM's) for each. Tests only.
+#[cfg(test)]
+pub(crate) fn cross_check() {
+    CROSS.with(|c| *c.borrow_mut() = Some(Vec::new()));
+}
+
+/// The QPs recorded since [`cross_check`], which it ends.
+#[cfg(test)]
+pub(crate) fn cross_check_take() -> CrossLog {
+    CROSS.with(|c| c.borrow_mut().take().unwrap_or_default())
+}
+
+/// Which solver a QP is solved with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// Clarabel's interior point on the full KKT system (the default).
+    #[default]
+    Clarabel,
+    /// tubefleet's interior point on the reduced KKT system ([`crate::ipm`]).
+    Ipm,
+}
+
+impl Backend {
+    /// Every backend, in the order the docs list them.
+    pub const ALL: [Backend; 2] = [Backend::Clarabel, Backend::Ipm];
+
+    /// The name in scenario files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Clarabel => "clarabel",
+            Self::Ipm => "ipm",
+        }
+    }
+
+    /// The backend of that name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|b| b.name() == name)
+    }
+}
 
 /// Row counts of each cone, in order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -124,6 +176,8 @@ pub struct SparseQp {
     p_csc: CscMatrix<f64>,
     solver: Option<DefaultSolver<f64>>,
     settings: DefaultSettings<f64>,
+    backend: Backend,
+    ipm: Option<Ipm>,
     /// Primal solution of the last solve.
     pub z: Vec<f64>,
     /// Interior-point iterations of the last solve.
@@ -208,6 +262,8 @@ impl SparseQp {
             p_csc,
             solver: None,
             settings,
+            backend: Backend::default(),
+            ipm: None,
             z: vec![0.0; n],
             iterations: 0,
             deadline: None,
@@ -220,6 +276,16 @@ impl SparseQp {
     pub fn set_deadline(&mut self, deadline: Option<Deadline>) {
         self.deadline = deadline;
         self.ran_out = false;
+    }
+
+    /// Solves with `backend` from now on.
+    pub fn set_backend(&mut self, backend: Backend) {
+        self.backend = backend;
+    }
+
+    /// The backend the solves use.
+    pub fn backend(&self) -> Backend {
+        self.backend
     }
 
     /// Whether a solve since the last [`SparseQp::set_deadline`] ran out of time.
@@ -273,6 +339,9 @@ impl SparseQp {
             self.iterations = 0;
             self.ran_out = true;
             return Ok(QpStatus::OverBudget);
+        }
+        if self.backend == Backend::Ipm {
+            return self.solve_ipm();
         }
         self.settings.time_limit = limit;
         match self.solver.as_mut() {
@@ -331,12 +400,71 @@ impl SparseQp {
             s.solution.status,
             SolverStatus::Solved | SolverStatus::AlmostSolved
         ) && s.solution.x.iter().all(|v| v.is_finite());
+        #[cfg(test)]
+        if CROSS.with(|c| c.borrow().is_some()) {
+            let clarabel = (
+                if ok {
+                    QpStatus::Solved
+                } else {
+                    QpStatus::Failed
+                },
+                s.solution.x.clone(),
+            );
+            let deadline = self.deadline.take();
+            let (z, iterations) = (self.z.clone(), self.iterations);
+            let ipm = self.solve_ipm();
+            (self.z, self.iterations) = (z, iterations);
+            self.deadline = deadline;
+            if let Some(i) = self.ipm.as_ref() {
+                let rec = (
+                    clarabel.0,
+                    clarabel.1,
+                    ipm.unwrap_or(QpStatus::Failed),
+                    i.x.clone(),
+                );
+                CROSS.with(|c| c.borrow_mut().as_mut().map(|v| v.push(rec)));
+            }
+        }
+        let Some(s) = self.solver.as_mut() else {
+            return Err(QpError::Pattern);
+        };
         if ok {
             self.z.copy_from_slice(&s.solution.x);
             Ok(QpStatus::Solved)
         } else {
             Ok(QpStatus::Failed)
         }
+    }
+
+    fn solve_ipm(&mut self) -> Result<QpStatus, QpError> {
+        if self.ipm.is_none() {
+            self.ipm = Some(
+                Ipm::new(self.n, self.cones, &self.asm.rows, &self.asm.cols)
+                    .ok_or_else(|| QpError::Solver("reduced KKT system not ordered".into()))?,
+            );
+        }
+        let Some(ipm) = self.ipm.as_mut() else {
+            return Err(QpError::Pattern);
+        };
+        let s = &self.settings;
+        let settings = IpmSettings {
+            tol_gap_abs: s.tol_gap_abs,
+            tol_gap_rel: s.tol_gap_rel,
+            tol_feas: s.tol_feas,
+            reduced_tol_gap_abs: s.reduced_tol_gap_abs,
+            reduced_tol_gap_rel: s.reduced_tol_gap_rel,
+            reduced_tol_feas: s.reduced_tol_feas,
+            max_iter: s.max_iter,
+        };
+        let a = &self.asm;
+        let status = ipm.solve(&a.vals, &a.b, &a.q, &a.p, &settings, self.deadline.as_ref());
+        self.iterations = ipm.iterations;
+        match status {
+            QpStatus::OverBudget => self.ran_out = true,
+            QpStatus::Solved => self.z.copy_from_slice(&ipm.x),
+            QpStatus::Failed => {}
+        }
+        Ok(status)
     }
 
     fn build_pattern(&mut self, m: usize) -> Result<(), QpError> {
@@ -380,14 +508,14 @@ mod tests {
     /// is x = y = 0.5; with x ≤ 0.3 it is x = 0.3, y = 0.7.
     #[test]
     fn small_qp_matches_the_hand_solution_and_updates() {
-        let mut qp = SparseQp::new(
-            2,
-            Cones {
-                zero: 1,
-                nonneg: 1,
-                soc3: 1,
-            },
-        );
+        for backend in Backend::ALL {
+            small_qp_on(backend);
+        }
+    }
+
+    fn small_qp_on(backend: Backend) {
+        let mut qp = small_qp();
+        qp.set_backend(backend);
         fill_bounded(&mut qp, 0.3);
         assert_eq!(qp.solve().ok(), Some(QpStatus::Solved));
         assert!(
@@ -423,7 +551,41 @@ mod tests {
             let a = qp.begin();
             a.a(0, 1, 1.0);
         }
-        assert!(qp.solve().is_err());
+        assert!(qp.solve().is_err(), "{backend:?}");
+    }
+
+    #[test]
+    fn the_ipm_reads_the_deadline_every_iteration_and_stops_when_it_is_spent() {
+        use std::sync::atomic::{AtomicU32, Ordering};
+        use std::sync::Arc;
+        let mut free = small_qp();
+        free.set_backend(Backend::Ipm);
+        fill(&mut free);
+        assert_eq!(free.solve().ok(), Some(QpStatus::Solved));
+        let full = free.iterations;
+        assert!(full >= 3, "{full}");
+        // A clock that advances one second a reading, a budget of 2.5 s: the solve
+        // starts (one reading) and stops after its second iteration.
+        let reads = Arc::new(AtomicU32::new(0));
+        let r = Arc::clone(&reads);
+        let mut qp = small_qp();
+        qp.set_backend(Backend::Ipm);
+        qp.set_deadline(Some(Deadline::new(2.5, move || {
+            f64::from(r.fetch_add(1, Ordering::Relaxed))
+        })));
+        fill(&mut qp);
+        assert_eq!(qp.solve().ok(), Some(QpStatus::OverBudget));
+        assert!(qp.ran_out());
+        assert_eq!(qp.iterations, 2);
+        // A clock that stands still: the very solution of no deadline.
+        qp.set_deadline(Some(Deadline::new(1.0, || 0.0)));
+        fill(&mut qp);
+        assert_eq!(qp.solve().ok(), Some(QpStatus::Solved));
+        assert_eq!(qp.iterations, full);
+        assert_eq!(
+            qp.z.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            free.z.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
     }
 
     fn small_qp() -> SparseQp {

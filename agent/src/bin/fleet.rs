@@ -143,6 +143,9 @@ enum Command {
         /// The outcome is the same for any count.
         #[arg(long)]
         threads: Option<NonZeroUsize>,
+        /// QP solver, instead of the scenario's `solver` key: clarabel or ipm.
+        #[arg(long, value_parser = parse_backend)]
+        solver: Option<tubefleet_agent::scenario::Backend>,
     },
     /// The controller's acceptance table, in lock step: paper-sim seeds, antipodal swaps
     /// (lossless and lossy), random fleets, ten times the disturbance. One line per
@@ -313,14 +316,24 @@ fn sim_cmd(
     })
 }
 
+/// A `--solver` value.
+fn parse_backend(name: &str) -> Result<tubefleet_agent::scenario::Backend, String> {
+    tubefleet_agent::scenario::Backend::from_name(name)
+        .ok_or_else(|| format!("unknown QP solver {name:?}: clarabel or ipm"))
+}
+
 fn bench_cmd(
     path: &std::path::Path,
     ticks: Option<usize>,
     robots: Option<usize>,
     json: bool,
     threads: Option<NonZeroUsize>,
+    solver: Option<tubefleet_agent::scenario::Backend>,
 ) -> Result<ExitCode, CliError> {
-    let s = Scenario::from_file(path).map_err(|e| CliError::scenario(path, e))?;
+    let mut s = Scenario::from_file(path).map_err(|e| CliError::scenario(path, e))?;
+    if let Some(solver) = solver {
+        s.solver = solver;
+    }
     let r = bench::run(&s, BenchOptions { ticks, robots }, threads)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&r)?);
@@ -540,7 +553,8 @@ fn main() -> Result<ExitCode, CliError> {
             robots,
             json,
             threads,
-        } => bench_cmd(&scenario, ticks, robots, json, threads),
+            solver,
+        } => bench_cmd(&scenario, ticks, robots, json, threads, solver),
         Command::Table {
             scenario,
             seeds,
