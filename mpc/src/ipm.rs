@@ -14,11 +14,11 @@
 //!
 //! (E the equality rows, G the cone rows, W the Nesterov-Todd scaling) instead of
 //! Clarabel's system with one row and column per constraint. For our problems that is
-//! about 280 unknowns instead of 600, ordered once (AMD) and factored by QDLDL on a
-//! pattern fixed at the first solve. The transcription interleaves states and inputs, so
-//! this is the banded stage structure an OCP solver such as HPIPM factors by a Riccati
-//! recursion: the shared safety slack adds one dense row and column, which the ordering
-//! puts last.
+//! about 280 unknowns instead of 600. The transcription interleaves states and inputs,
+//! so this is the banded stage structure an OCP solver such as HPIPM factors by a Riccati
+//! recursion; the shared safety slack adds one dense row and column. It is ordered once,
+//! at the first solve, and factored in envelope storage ([`crate::envelope`]): dense
+//! loops over a band about two steps wide, the dense column last.
 //!
 //! What it leaves out, because our problems do not need it: infeasibility certificates
 //! (every safety row has its elastic slack, so a problem of ours is never infeasible; an
@@ -33,8 +33,7 @@
 // Index loops mirror the row/column algebra.
 #![allow(clippy::needless_range_loop)]
 
-use clarabel::algebra::CscMatrix;
-use clarabel::qdldl::{QDLDLFactorisation, QDLDLSettingsBuilder};
+use crate::envelope::Envelope;
 
 use crate::deadline::Deadline;
 use crate::qp::{Cones, QpStatus};
@@ -82,10 +81,12 @@ pub struct Ipm {
     m1: usize,
     nsoc: usize,
     /// A by rows: entries `row_start[r]..row_start[r + 1]` of `row_col` / `row_src`
-    /// (`row_src` indexes the emitted values).
+    /// (`row_src` indexes the emitted values; `av` holds them in row order during a
+    /// solve, and the `a` of the methods below is that).
     row_start: Vec<usize>,
     row_col: Vec<usize>,
     row_src: Vec<usize>,
+    av: Vec<f64>,
     /// Value position of (i, i) in the reduced system (upper triangle in CSC, dimension
     /// n + m0).
     kkt_diag: Vec<usize>,
@@ -100,8 +101,7 @@ pub struct Ipm {
     soc_cols: Vec<usize>,
     soc_pos_start: Vec<usize>,
     soc_pos: Vec<usize>,
-    ldl: QDLDLFactorisation<f64>,
-    all_idx: Vec<usize>,
+    ldl: Envelope,
     /// Values of the reduced system.
     kv: Vec<f64>,
     /// Primal solution of the last solve.
@@ -360,18 +360,7 @@ impl Ipm {
         let nnz = kkt_rowval.len();
         let mut signs = vec![1i8; n];
         signs.extend(std::iter::repeat_n(-1i8, m0));
-        let mut init = vec![0.0; nnz];
-        for (i, &d) in kkt_diag.iter().enumerate() {
-            init[d] = f64::from(signs[i]);
-        }
-        let mat = CscMatrix::new(nk, nk, kkt_colptr, kkt_rowval, init);
-        let opts = QDLDLSettingsBuilder::default()
-            .Dsigns(signs)
-            .logical(true)
-            .build()
-            .ok()?;
-        let ldl = QDLDLFactorisation::new(&mat, Some(opts)).ok()?;
-
+        let ldl = Envelope::new(&kkt_colptr, &kkt_rowval, &signs);
         let mi = m - m0;
         Some(Self {
             n,
@@ -380,6 +369,7 @@ impl Ipm {
             nsoc,
             row_start,
             row_col,
+            av: Vec::with_capacity(row_src.len()),
             row_src,
             kkt_diag,
             eq_pos,
@@ -390,7 +380,6 @@ impl Ipm {
             soc_pos_start,
             soc_pos,
             ldl,
-            all_idx: (0..nnz).collect(),
             kv: vec![0.0; nnz],
             x: vec![0.0; n],
             iterations: 0,
@@ -428,7 +417,7 @@ impl Ipm {
         for r in r0..r1 {
             let mut acc = 0.0;
             for e in self.row_start[r]..self.row_start[r + 1] {
-                acc += a[self.row_src[e]] * x[self.row_col[e]];
+                acc += a[e] * x[self.row_col[e]];
             }
             out[r - r0] = acc;
         }
@@ -440,7 +429,7 @@ impl Ipm {
             let wr = w[r - r0];
             if wr != 0.0 {
                 for e in self.row_start[r]..self.row_start[r + 1] {
-                    out[self.row_col[e]] += a[self.row_src[e]] * wr;
+                    out[self.row_col[e]] += a[e] * wr;
                 }
             }
         }
@@ -456,7 +445,7 @@ impl Ipm {
         let mut k = 0;
         for r in 0..self.m0 {
             for e in self.row_start[r]..self.row_start[r + 1] {
-                self.kv[self.eq_pos[k]] = a[self.row_src[e]];
+                self.kv[self.eq_pos[k]] = a[e];
                 k += 1;
             }
         }
@@ -466,9 +455,9 @@ impl Ipm {
             let (e0, e1) = (self.row_start[r], self.row_start[r + 1]);
             let mut k = self.nn_start[i];
             for ea in e0..e1 {
-                let va = d * a[self.row_src[ea]];
+                let va = d * a[ea];
                 for eb in ea..e1 {
-                    self.kv[self.nn_pos[k]] += va * a[self.row_src[eb]];
+                    self.kv[self.nn_pos[k]] += va * a[eb];
                     k += 1;
                 }
             }
@@ -485,7 +474,7 @@ impl Ipm {
             for i in 0..3 {
                 for e in self.row_start[r0 + i]..self.row_start[r0 + i + 1] {
                     let j = cols.binary_search(&self.row_col[e]).unwrap_or(0);
-                    g[i][j] = a[self.row_src[e]];
+                    g[i][j] = a[e];
                 }
             }
             let winv = &self.soc[c].winv;
@@ -511,8 +500,7 @@ impl Ipm {
         if !self.kv.iter().all(|v| v.is_finite()) {
             return false;
         }
-        self.ldl.update_values(&self.all_idx, &self.kv);
-        self.ldl.refactor().is_ok()
+        self.ldl.factor(&self.kv)
     }
 
     /// sol = K⁻¹ rhs.
@@ -674,6 +662,25 @@ impl Ipm {
     /// Solves the QP with A's values in emission order `a`, right-hand side `b`, linear
     /// cost `q` and diagonal `p`. The primal solution is in [`Ipm::x`] when Solved.
     pub fn solve(
+        &mut self,
+        a: &[f64],
+        b: &[f64],
+        q: &[f64],
+        p: &[f64],
+        settings: &IpmSettings,
+        deadline: Option<&Deadline>,
+    ) -> QpStatus {
+        // A's values in row order, once: every product below reads them in that order.
+        let mut av = std::mem::take(&mut self.av);
+        av.clear();
+        av.extend(self.row_src.iter().map(|&i| a[i]));
+        let status = self.solve_rows(&av, b, q, p, settings, deadline);
+        self.av = av;
+        status
+    }
+
+    /// [`Ipm::solve`] with A's values in row order.
+    fn solve_rows(
         &mut self,
         a: &[f64],
         b: &[f64],

@@ -72,6 +72,7 @@ pub mod connectivity;
 pub mod controller;
 pub mod coupling;
 pub mod deadline;
+pub mod envelope;
 pub mod fallback;
 pub mod ipm;
 pub mod liveness;
