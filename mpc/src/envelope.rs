@@ -7,8 +7,7 @@
 //! those dense columns, with them placed last, gives each row a short envelope (about
 //! the width of two steps) and dense last rows whose entries each cost a short dot
 //! product. The factor is then dense, contiguous loops over the envelope, without the
-//! elimination-tree walks of a general sparse LDLᵀ: for the ~280 unknowns of a Stage-2
-//! QP about 3–4× faster than QDLDL here.
+//! elimination-tree walks of a general sparse LDLᵀ (figures in `docs/measurements.md`).
 //!
 //! Pivots: D[i] keeps the sign the caller gives for row i (+ for variables, − for
 //! equality multipliers); a pivot with the wrong sign or smaller than `REG_EPS` in
