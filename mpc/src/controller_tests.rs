@@ -531,3 +531,63 @@ fn both_qp_backends_give_the_same_plans_on_the_qps_of_a_swap() {
         );
     }
 }
+
+/// A unicycle standing on a fallback plan, pushed by the worst disturbance the scenario
+/// allows (w̄ each period, straight away from its stand point, and its heading turned):
+/// (19) alone cannot bring it back and it leaves the tube; station keeping holds it
+/// within r_p.
+#[test]
+fn station_keeping_holds_a_standing_unicycle_within_its_tube_under_the_worst_disturbance() {
+    let c = controller();
+    let (cfg, r_p) = (&c.cfg, c.tube.r_p);
+    let w = cfg.disturbance;
+    let stand: State = [1.4, 0.5, 0.3];
+    let worst_drift = |keep: bool| {
+        let mut x = stand;
+        let mut worst: f64 = 0.0;
+        for k in 0..150 {
+            let u = if keep {
+                c.station_keep(&x, &stand, &[0.0; 3])
+            } else {
+                c.apply(&x, &stand, &[0.0; 3])
+            };
+            assert!(c.u_set.violation(&u) <= 0.0, "{u:?}");
+            x = cfg.model.step(&x, &u, cfg.dt, cfg.integrator);
+            // Away from the stand point (along +y at first), in both axes at once.
+            let (dx, dy) = (x[0] - stand[0], x[1] - stand[1]);
+            let sx = if dx.abs() > 1e-12 { dx.signum() } else { 1.0 };
+            let sy = if dy.abs() > 1e-12 { dy.signum() } else { 1.0 };
+            x[0] += sx * w[0];
+            x[1] += sy * w[1];
+            x[2] += if k % 2 == 0 { w[2] } else { -w[2] };
+            worst = worst.max((x[0] - stand[0]).hypot(x[1] - stand[1]));
+        }
+        worst
+    };
+    let (held, free) = (worst_drift(true), worst_drift(false));
+    assert!(c.station_radius() > 0.0 && c.station_radius() < r_p);
+    assert!(held <= r_p, "station keeping: {held} > r_p {r_p}");
+    assert!(free > 2.0 * r_p, "(19) alone: {free}");
+
+    // A stand point only 3 mm outside d_safe (inside the tightened disc: a plan that
+    // began from a relaxed start), the disturbance pushing straight at the obstacle:
+    // the robot holds itself further out and keeps d_safe.
+    let (centre, radius) = ([0.9, 0.9], 0.1);
+    let gap = radius + cfg.d_safe + 0.003;
+    let stand: State = [centre[0] + gap, centre[1], std::f64::consts::FRAC_PI_2];
+    let mut x = stand;
+    let mut nearest = f64::INFINITY;
+    for _ in 0..150 {
+        let u = c.station_keep(&x, &stand, &[0.0; 3]);
+        x = cfg.model.step(&x, &u, cfg.dt, cfg.integrator);
+        let (dx, dy) = (x[0] - centre[0], x[1] - centre[1]);
+        x[0] -= dx.signum() * w[0];
+        x[1] -= dy.signum() * w[1];
+        nearest = nearest.min((x[0] - centre[0]).hypot(x[1] - centre[1]) - radius);
+    }
+    assert!(
+        nearest >= cfg.d_safe,
+        "clearance {nearest} < d_safe {}",
+        cfg.d_safe
+    );
+}

@@ -5,7 +5,7 @@
 
 use crate::config::ControllerKind;
 use crate::controller::Controller;
-use crate::model::{self, State};
+use crate::model::{self, Input, RobotModel, State};
 use crate::plan::Plan;
 use crate::tick::{FallbackReason, StageReport, TickOutput, TickStatus};
 
@@ -16,6 +16,10 @@ use crate::tick::{FallbackReason, StageReport, TickOutput, TickStatus};
 /// 13 mm, margin 15 mm, h_θ 0.18 rad); a gateway that stalled for 2.4 s put one 86 mm and
 /// 1.3 rad off after a tick and 0.4 m off later.
 const TRACKING_SLACK: [f64; 2] = [0.03, 0.6];
+/// Largest heading error [rad] towards its stand point at which a station-keeping
+/// unicycle drives back (straight); beyond it, it turns on the spot first. Driving
+/// straight at that angle leaves sin 0.3 < ⅓ of the distance.
+const STATION_AIM: f64 = 0.3;
 
 impl Controller {
     /// Whether the measured state `x` is so far from the nominal of tick `k` (the
@@ -37,8 +41,129 @@ impl Controller {
         let relax = self.cfg.relaxable.unwrap_or(self.tube.r_p);
         let pos = (x[0] - z[0]).hypot(x[1] - z[1]);
         let heading = model::wrap_angle(x[2] - z[2]).abs();
+        // A unicycle whose nominal stands for good may face anywhere: station keeping
+        // turns it towards its stand point (`station_keep`), and the next plan starts
+        // from the measured heading (18a).
+        let from = (k.saturating_sub(p.k) as usize).min(p.inputs.len());
+        let stands = self.stands(&p.inputs[from..]);
         pos > self.tube.r_p + relax + TRACKING_SLACK[0]
-            || heading > self.tube.h_theta + TRACKING_SLACK[1]
+            || (!stands && heading > self.tube.h_theta + TRACKING_SLACK[1])
+    }
+
+    /// Whether (19) cannot hold this robot on a nominal with the remaining inputs
+    /// `inputs`: a DI-DTMPC unicycle whose nominal does not drive again (v̄ = 0 to the
+    /// end of the plan, and after it). At rest the unicycle cannot correct a lateral
+    /// error (`crate::tube`, "Limits"), so under the additive disturbance its position
+    /// random-walks away from the nominal. A nominal that turns on the spot to drive off
+    /// later is not standing: the robot must follow that turn, which (19) does.
+    pub(crate) fn stands(&self, inputs: &[Input]) -> bool {
+        self.cfg.kind == ControllerKind::DiDtmpc
+            && self.cfg.model == RobotModel::Unicycle
+            && inputs.iter().all(|u| u[0].abs() <= 1e-9)
+    }
+
+    /// The worst drift [m] of a station-keeping return: a half turn on the spot at U's
+    /// turn rate (whole periods) and the period of the drive, at ‖w̄_xy‖ a period.
+    fn station_drift(&self) -> f64 {
+        let c = &self.cfg;
+        let w = c.disturbance[0].hypot(c.disturbance[1]);
+        let rate = c.omega_bounds[1].min(-c.omega_bounds[0]);
+        let turn = if rate > 0.0 {
+            (std::f64::consts::PI / (rate * c.dt)).ceil()
+        } else {
+            f64::INFINITY
+        };
+        (turn + 1.0) * w
+    }
+
+    /// How far [m] a station-keeping unicycle may drift from its station point before it
+    /// drives back, in the open: r_p less the worst drift of a return (0 when the tube
+    /// is too small for that: the robot then always drives back). Near an obstacle the
+    /// station point's own clearance bounds it further (`station_keep`).
+    pub(crate) fn station_radius(&self) -> f64 {
+        (self.tube.r_p - self.station_drift()).max(0.0)
+    }
+
+    /// Where a station-keeping robot holds itself: its stand point, moved straight out of
+    /// the nearest obstacle's tightened disc (radius + d_safe + r_p) when it lies inside
+    /// it, by at most r_p less the station radius. A stand point can lie inside when the
+    /// plan it ends began from a relaxed start or the robot stopped where it was; a
+    /// fallback chain has no new plan to climb out. The moved point stays so near the
+    /// stand point that the robot, within the station radius of it, is still within
+    /// r_p of the plan its neighbours hold.
+    pub(crate) fn station_point(&self, nominal: &State) -> [f64; 2] {
+        let c = &self.cfg;
+        let p = [nominal[0], nominal[1]];
+        let room = (self.tube.r_p - self.station_radius()).max(0.0);
+        let clearance =
+            |o: &crate::config::Obstacle| (p[0] - o.center[0]).hypot(p[1] - o.center[1]) - o.radius;
+        let Some(o) = c
+            .obstacles
+            .iter()
+            .min_by(|a, b| clearance(a).total_cmp(&clearance(b)))
+        else {
+            return p;
+        };
+        let (dx, dy) = (p[0] - o.center[0], p[1] - o.center[1]);
+        let d = dx.hypot(dy);
+        let push = (o.radius + c.d_safe + self.tube.r_p - d).min(room);
+        if push > 0.0 && d > 1e-9 {
+            [p[0] + dx / d * push, p[1] + dy / d * push]
+        } else {
+            p
+        }
+    }
+
+    /// The station radius at `point`: [`Self::station_radius`], and no more than leaves
+    /// the worst return's drift between the robot and d_safe of the nearest obstacle.
+    fn station_radius_at(&self, point: [f64; 2]) -> f64 {
+        let c = &self.cfg;
+        let clearance = c
+            .obstacles
+            .iter()
+            .map(|o| (point[0] - o.center[0]).hypot(point[1] - o.center[1]) - o.radius)
+            .fold(f64::INFINITY, f64::min);
+        self.station_radius()
+            .min(clearance - c.d_safe - self.station_drift())
+            .max(0.0)
+    }
+
+    /// The input of a fallback tick whose nominal stands for good ([`Self::stands`]):
+    /// (19) while the robot is within the station radius of its station point
+    /// ([`Self::station_point`]; the radius is [`Self::station_radius`] in the open and
+    /// less where the station point's clearance leaves less), otherwise the way back to it: turn on the spot towards
+    /// it, then drive straight at it for one period (the speed that ends the period
+    /// nearest to it), through the arc check.
+    ///
+    /// Why this holds the robot: a return starts within the station radius plus one
+    /// period's drift of the station point; the turn and the drive add at most the drift
+    /// the station radius leaves room for, so the robot stays within r_p of the station
+    /// point, and the drive ends within sin `STATION_AIM` of the distance. Between returns
+    /// the robot is within the station radius of the station point and so within r_p of
+    /// its stand point, the tube its neighbours assume; during a return the worst case
+    /// adds that return's drift ((half-turn periods + 1)·‖w̄_xy‖, 5.7 mm on paper-sim),
+    /// which the pair rows' margin over g_min covers. Every point of the straight drive
+    /// is nearer the station point than its start, and near an obstacle the radius
+    /// leaves the worst return's drift between the robot and d_safe (a stand point with
+    /// less clearance than that drift is moved out first, by what the tube leaves), so
+    /// the robot keeps d_safe from the nearest obstacle; the arc check scales or stops
+    /// a return for any other.
+    pub(crate) fn station_keep(&self, x: &State, nominal: &State, u_nominal: &Input) -> Input {
+        let target = self.station_point(nominal);
+        let (ex, ey) = (target[0] - x[0], target[1] - x[1]);
+        let d = ex.hypot(ey);
+        // (A distance that is not a number counts as within: (19) handles that state.)
+        let within = d.is_nan() || d <= self.station_radius_at(target);
+        if within || !x.iter().all(|v| v.is_finite()) {
+            return self.apply(x, nominal, u_nominal);
+        }
+        let aim = model::wrap_angle(ey.atan2(ex) - x[2]);
+        let u = if aim.abs() <= STATION_AIM {
+            [d * aim.cos() / self.cfg.dt, 0.0, 0.0]
+        } else {
+            [0.0, aim / self.cfg.dt, 0.0]
+        };
+        self.clear_arc(x, self.u_set.saturate(u))
     }
 
     /// How far [m] a plan of this robot can start from where its previous plan has it
@@ -98,6 +223,9 @@ impl Controller {
         plan.parked = self.is_parked(&plan);
         let u_nominal = plan.inputs.first().copied().unwrap_or([0.0; 3]);
         let u = match self.prev {
+            Some(_) if self.stands(&plan.inputs) => {
+                self.station_keep(x, &plan.states[0], &u_nominal)
+            }
             Some(_) => self.apply(x, &plan.states[0], &u_nominal),
             None => self.u_set.saturate([0.0; 3]),
         };
