@@ -45,10 +45,11 @@
 //!   braking in place, which the terminal hold of `Plan::state_at` already announces),
 //!   stopped before its first step that crosses one of this tick's neighbour rows
 //!   (`brake_before_conflict`: the old plan knows nothing of a neighbour that has just
-//!   died in its way), and applies (19) around it; a unicycle whose fallback plan stands
-//!   for good keeps station instead (`Controller::station_keep`: (19) cannot hold a
-//!   unicycle at rest, its position random-walks under the disturbance; it turns towards
-//!   its stand point and drives back once it has drifted, and stays within r_p of it).
+//!   died in its way), and applies (19) around it. A unicycle whose fallback plan stands
+//!   keeps station instead (`Controller::station_keep`: (19) cannot hold a unicycle at
+//!   rest, so its position random-walks under the disturbance tick after tick while no
+//!   new plan starts where it is; it turns towards its stand point and drives back once
+//!   it has drifted, and stays within r_p of it).
 //!   A non-finite measured state follows the shifted plan
 //!   open loop. A measured state far outside the tube around the nominal (the wheels
 //!   did not follow) stops the robot where it is instead (`tracking_lost`). Each is a

@@ -590,4 +590,17 @@ fn station_keeping_holds_a_standing_unicycle_within_its_tube_under_the_worst_dis
         "clearance {nearest} < d_safe {}",
         cfg.d_safe
     );
+
+    // The same 3 mm inside the workspace's lower side, facing along it, pushed out.
+    let low = cfg.workspace[0][1];
+    let stand: State = [1.0, low + 0.003, 0.0];
+    let mut x = stand;
+    let mut lowest = f64::INFINITY;
+    for _ in 0..150 {
+        let u = c.station_keep(&x, &stand, &[0.0; 3]);
+        x = cfg.model.step(&x, &u, cfg.dt, cfg.integrator);
+        x[1] -= w[1];
+        lowest = lowest.min(x[1] - low);
+    }
+    assert!(lowest >= 0.0, "{lowest} m outside the workspace");
 }

@@ -1,7 +1,8 @@
 //! What a tick does when it cannot use a fresh plan: the fallback to the shifted previous
 //! plan, and the stop of a robot whose tracking is lost. When each applies is in the
 //! controller's module docs ("Fallback"); the braking before a neighbour's rows is
-//! `Controller::brake_before_conflict` (`crate::coupling`).
+//! `Controller::brake_before_conflict` (`crate::coupling`). Also how a unicycle holds
+//! itself on a fallback plan that stands (`Controller::station_keep`).
 
 use crate::config::ControllerKind;
 use crate::controller::Controller;
@@ -16,10 +17,14 @@ use crate::tick::{FallbackReason, StageReport, TickOutput, TickStatus};
 /// 13 mm, margin 15 mm, h_θ 0.18 rad); a gateway that stalled for 2.4 s put one 86 mm and
 /// 1.3 rad off after a tick and 0.4 m off later.
 const TRACKING_SLACK: [f64; 2] = [0.03, 0.6];
-/// Largest heading error [rad] towards its stand point at which a station-keeping
-/// unicycle drives back (straight); beyond it, it turns on the spot first. Driving
-/// straight at that angle leaves sin 0.3 < ⅓ of the distance.
+/// Largest heading error [rad] towards its station point at which a station-keeping
+/// unicycle drives back, on the arc that ends there; beyond it, it turns on the spot
+/// first. The arc strays from the straight line by at most d·tan(0.15)/2 < 0.08 d.
 const STATION_AIM: f64 = 0.3;
+/// How far [m] the positions of a plan may spread and it still stands (`Controller::stands`):
+/// the exact check's tolerance; a plan that waits has its inputs at the solver's
+/// rounding of v = 0, not at 0.
+const STAND_TOL: f64 = crate::ocp::ROLLOUT_TOL;
 
 impl Controller {
     /// Whether the measured state `x` is so far from the nominal of tick `k` (the
@@ -44,22 +49,41 @@ impl Controller {
         // A unicycle whose nominal stands for good may face anywhere: station keeping
         // turns it towards its stand point (`station_keep`), and the next plan starts
         // from the measured heading (18a).
-        let from = (k.saturating_sub(p.k) as usize).min(p.inputs.len());
-        let stands = self.stands(&p.inputs[from..]);
+        let from = (k.saturating_sub(p.k) as usize).min(p.states.len().saturating_sub(1));
+        let stands = self.stands(&p.states[from..]);
         pos > self.tube.r_p + relax + TRACKING_SLACK[0]
             || (!stands && heading > self.tube.h_theta + TRACKING_SLACK[1])
     }
 
-    /// Whether (19) cannot hold this robot on a nominal with the remaining inputs
-    /// `inputs`: a DI-DTMPC unicycle whose nominal does not drive again (v̄ = 0 to the
-    /// end of the plan, and after it). At rest the unicycle cannot correct a lateral
-    /// error (`crate::tube`, "Limits"), so under the additive disturbance its position
-    /// random-walks away from the nominal. A nominal that turns on the spot to drive off
-    /// later is not standing: the robot must follow that turn, which (19) does.
-    pub(crate) fn stands(&self, inputs: &[Input]) -> bool {
+    /// Whether (19) cannot hold this robot on a nominal with the remaining states
+    /// `states`: a DI-DTMPC unicycle whose nominal does not move again (every remaining
+    /// position within `STAND_TOL` of the first; it may turn on the spot). At rest the
+    /// unicycle cannot correct a lateral error (`crate::tube`, "Limits"), so under the
+    /// additive disturbance its position random-walks away from the nominal, by up to
+    /// ‖w̄_xy‖ a period, tick after tick while a fallback chain gives it no new plan
+    /// that starts where it is. A nominal that turns on the spot to drive off later is
+    /// not standing: the robot must follow that turn, which (19) does.
+    pub(crate) fn stands(&self, states: &[State]) -> bool {
+        let Some(first) = states.first() else {
+            return false;
+        };
         self.cfg.kind == ControllerKind::DiDtmpc
             && self.cfg.model == RobotModel::Unicycle
-            && inputs.iter().all(|u| u[0].abs() <= 1e-9)
+            && states
+                .iter()
+                .all(|s| (s[0] - first[0]).hypot(s[1] - first[1]) <= STAND_TOL)
+    }
+
+    /// The applied input of a fallback tick on `plan` from the measured state `x`:
+    /// station keeping when the plan stands ([`Self::stands`]), (19) otherwise. (A fresh
+    /// plan needs none: it starts within r_p of the robot, (18a), every tick.)
+    pub(crate) fn control_for(&self, x: &State, plan: &Plan) -> Input {
+        let u_nominal = plan.inputs.first().copied().unwrap_or([0.0; 3]);
+        match plan.states.first() {
+            Some(nominal) if self.stands(&plan.states) => self.station_keep(x, nominal, &u_nominal),
+            Some(nominal) => self.apply(x, nominal, &u_nominal),
+            None => self.u_set.saturate([0.0; 3]),
+        }
     }
 
     /// The worst drift [m] of a station-keeping return: a half turn on the spot at U's
@@ -84,70 +108,87 @@ impl Controller {
         (self.tube.r_p - self.station_drift()).max(0.0)
     }
 
-    /// Where a station-keeping robot holds itself: its stand point, moved straight out of
-    /// the nearest obstacle's tightened disc (radius + d_safe + r_p) when it lies inside
-    /// it, by at most r_p less the station radius. A stand point can lie inside when the
-    /// plan it ends began from a relaxed start or the robot stopped where it was; a
-    /// fallback chain has no new plan to climb out. The moved point stays so near the
-    /// stand point that the robot, within the station radius of it, is still within
-    /// r_p of the plan its neighbours hold.
-    pub(crate) fn station_point(&self, nominal: &State) -> [f64; 2] {
+    /// The constraints a standing robot must keep at `p`: per obstacle and per side of
+    /// the workspace, its clearance there [m], the direction away from it, and the
+    /// margin the robot itself must keep (d_safe for an obstacle, none for a side).
+    fn local_clearances(&self, p: [f64; 2]) -> impl Iterator<Item = (f64, [f64; 2], f64)> + '_ {
         let c = &self.cfg;
+        let [lo, hi] = c.workspace;
+        let sides = [
+            (p[0] - lo[0], [1.0, 0.0]),
+            (hi[0] - p[0], [-1.0, 0.0]),
+            (p[1] - lo[1], [0.0, 1.0]),
+            (hi[1] - p[1], [0.0, -1.0]),
+        ];
+        let obstacles = c.obstacles.iter().map(move |o| {
+            let (dx, dy) = (p[0] - o.center[0], p[1] - o.center[1]);
+            let d = dx.hypot(dy);
+            let away = if d > 1e-9 {
+                [dx / d, dy / d]
+            } else {
+                [1.0, 0.0]
+            };
+            (d - o.radius, away, c.d_safe)
+        });
+        sides
+            .into_iter()
+            .map(|(clear, away)| (clear, away, 0.0))
+            .chain(obstacles)
+    }
+
+    /// Where a station-keeping robot holds itself: its stand point, moved away from every
+    /// obstacle and workspace side whose tightened set (its margin + r_p) it lies inside,
+    /// by at most r_p less the station radius in all. A stand point can lie inside when
+    /// the plan it ends began from a relaxed start or the robot stopped where it was; a
+    /// fallback chain has no new plan to climb out.
+    pub(crate) fn station_point(&self, nominal: &State) -> [f64; 2] {
         let p = [nominal[0], nominal[1]];
         let room = (self.tube.r_p - self.station_radius()).max(0.0);
-        let clearance =
-            |o: &crate::config::Obstacle| (p[0] - o.center[0]).hypot(p[1] - o.center[1]) - o.radius;
-        let Some(o) = c
-            .obstacles
-            .iter()
-            .min_by(|a, b| clearance(a).total_cmp(&clearance(b)))
-        else {
-            return p;
-        };
-        let (dx, dy) = (p[0] - o.center[0], p[1] - o.center[1]);
-        let d = dx.hypot(dy);
-        let push = (o.radius + c.d_safe + self.tube.r_p - d).min(room);
-        if push > 0.0 && d > 1e-9 {
-            [p[0] + dx / d * push, p[1] + dy / d * push]
-        } else {
-            p
+        let mut push = [0.0, 0.0];
+        for (clear, away, margin) in self.local_clearances(p) {
+            let short = margin + self.tube.r_p - clear;
+            if short > 0.0 {
+                push[0] += short * away[0];
+                push[1] += short * away[1];
+            }
         }
+        let len = push[0].hypot(push[1]);
+        let scale = if len > room { room / len } else { 1.0 };
+        [p[0] + push[0] * scale, p[1] + push[1] * scale]
     }
 
     /// The station radius at `point`: [`Self::station_radius`], and no more than leaves
-    /// the worst return's drift between the robot and d_safe of the nearest obstacle.
+    /// the worst return's drift between the robot and the margin of every obstacle and
+    /// workspace side.
     fn station_radius_at(&self, point: [f64; 2]) -> f64 {
-        let c = &self.cfg;
-        let clearance = c
-            .obstacles
-            .iter()
-            .map(|o| (point[0] - o.center[0]).hypot(point[1] - o.center[1]) - o.radius)
-            .fold(f64::INFINITY, f64::min);
-        self.station_radius()
-            .min(clearance - c.d_safe - self.station_drift())
+        let drift = self.station_drift();
+        self.local_clearances(point)
+            .map(|(clear, _, margin)| clear - margin - drift)
+            .fold(self.station_radius(), f64::min)
             .max(0.0)
     }
 
-    /// The input of a fallback tick whose nominal stands for good ([`Self::stands`]):
+    /// The input of a fallback tick whose plan stands ([`Self::stands`]):
     /// (19) while the robot is within the station radius of its station point
     /// ([`Self::station_point`]; the radius is [`Self::station_radius`] in the open and
-    /// less where the station point's clearance leaves less), otherwise the way back to it: turn on the spot towards
-    /// it, then drive straight at it for one period (the speed that ends the period
-    /// nearest to it), through the arc check.
+    /// less where the station point's clearances leave less), otherwise the way back to
+    /// it: turn on the spot towards it, then drive to it in one period on the circular
+    /// arc tangent to the heading, through the arc check.
     ///
     /// Why this holds the robot: a return starts within the station radius plus one
     /// period's drift of the station point; the turn and the drive add at most the drift
     /// the station radius leaves room for, so the robot stays within r_p of the station
-    /// point, and the drive ends within sin `STATION_AIM` of the distance. Between returns
+    /// point, and the drive ends on it (up to the period's drift). Between returns
     /// the robot is within the station radius of the station point and so within r_p of
     /// its stand point, the tube its neighbours assume; during a return the worst case
     /// adds that return's drift ((half-turn periods + 1)·‖w̄_xy‖, 5.7 mm on paper-sim),
-    /// which the pair rows' margin over g_min covers. Every point of the straight drive
-    /// is nearer the station point than its start, and near an obstacle the radius
-    /// leaves the worst return's drift between the robot and d_safe (a stand point with
-    /// less clearance than that drift is moved out first, by what the tube leaves), so
-    /// the robot keeps d_safe from the nearest obstacle; the arc check scales or stops
-    /// a return for any other.
+    /// which the pair rows' margin over g_min covers. The drive's arc stays within
+    /// 0.08 d of the straight line to the station point, and near an obstacle or a workspace
+    /// side the radius leaves the worst return's drift between the robot and its margin
+    /// (a stand point with less clearance than that drift is moved out first, by what
+    /// the tube leaves), so the robot keeps d_safe from the obstacles and stays inside
+    /// the workspace (the arc check also scales or stops a return that would cut into an
+    /// obstacle).
     pub(crate) fn station_keep(&self, x: &State, nominal: &State, u_nominal: &Input) -> Input {
         let target = self.station_point(nominal);
         let (ex, ey) = (target[0] - x[0], target[1] - x[1]);
@@ -159,7 +200,14 @@ impl Controller {
         }
         let aim = model::wrap_angle(ey.atan2(ex) - x[2]);
         let u = if aim.abs() <= STATION_AIM {
-            [d * aim.cos() / self.cfg.dt, 0.0, 0.0]
+            // The circular arc tangent to the heading that ends on the station point:
+            // turn 2·aim over an arc of d·aim / sin(aim), in one period.
+            let length = if aim.abs() > 1e-9 {
+                d * aim / aim.sin()
+            } else {
+                d
+            };
+            [length / self.cfg.dt, 2.0 * aim / self.cfg.dt, 0.0]
         } else {
             [0.0, aim / self.cfg.dt, 0.0]
         };
@@ -223,10 +271,7 @@ impl Controller {
         plan.parked = self.is_parked(&plan);
         let u_nominal = plan.inputs.first().copied().unwrap_or([0.0; 3]);
         let u = match self.prev {
-            Some(_) if self.stands(&plan.inputs) => {
-                self.station_keep(x, &plan.states[0], &u_nominal)
-            }
-            Some(_) => self.apply(x, &plan.states[0], &u_nominal),
+            Some(_) => self.control_for(x, &plan),
             None => self.u_set.saturate([0.0; 3]),
         };
         if self.prev.is_some() || x.iter().all(|v| v.is_finite()) {
