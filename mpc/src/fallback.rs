@@ -21,10 +21,6 @@ const TRACKING_SLACK: [f64; 2] = [0.03, 0.6];
 /// unicycle drives back, on the arc that ends there; beyond it, it turns on the spot
 /// first. The arc strays from the straight line by at most d·tan(0.15)/2 < 0.08 d.
 const STATION_AIM: f64 = 0.3;
-/// How far [m] the positions of a plan may spread and it still stands (`Controller::stands`):
-/// the exact check's tolerance; a plan that waits has its inputs at the solver's
-/// rounding of v = 0, not at 0.
-const STAND_TOL: f64 = crate::ocp::ROLLOUT_TOL;
 
 impl Controller {
     /// Whether the measured state `x` is so far from the nominal of tick `k` (the
@@ -49,29 +45,27 @@ impl Controller {
         // A unicycle whose nominal stands for good may face anywhere: station keeping
         // turns it towards its stand point (`station_keep`), and the next plan starts
         // from the measured heading (18a).
-        let from = (k.saturating_sub(p.k) as usize).min(p.states.len().saturating_sub(1));
-        let stands = self.stands(&p.states[from..]);
+        let from = (k.saturating_sub(p.k) as usize).min(p.inputs.len());
+        let stands = self.stands(&p.inputs[from..]);
         pos > self.tube.r_p + relax + TRACKING_SLACK[0]
             || (!stands && heading > self.tube.h_theta + TRACKING_SLACK[1])
     }
 
-    /// Whether (19) cannot hold this robot on a nominal with the remaining states
-    /// `states`: a DI-DTMPC unicycle whose nominal does not move again (every remaining
-    /// position within `STAND_TOL` of the first; it may turn on the spot). At rest the
-    /// unicycle cannot correct a lateral error (`crate::tube`, "Limits"), so under the
-    /// additive disturbance its position random-walks away from the nominal, by up to
-    /// ‖w̄_xy‖ a period, tick after tick while a fallback chain gives it no new plan
-    /// that starts where it is. A nominal that turns on the spot to drive off later is
-    /// not standing: the robot must follow that turn, which (19) does.
-    pub(crate) fn stands(&self, states: &[State]) -> bool {
-        let Some(first) = states.first() else {
-            return false;
-        };
+    /// Whether (19) cannot hold this robot on a nominal with the remaining inputs
+    /// `inputs`: a DI-DTMPC unicycle whose nominal does not drive again (v̄ = 0 to the end
+    /// of the plan and after it, as the shifted and braked plans of a fallback chain
+    /// have it; it may turn on the spot). At rest the unicycle cannot correct a lateral
+    /// error (`crate::tube`, "Limits"), so under the additive disturbance its position
+    /// random-walks away from the nominal, by up to ‖w̄_xy‖ a period, tick after tick
+    /// while a fallback chain gives it no new plan that starts where it is. A nominal
+    /// that turns on the spot to drive off later is not standing: the robot must follow
+    /// that turn, which (19) does. (A fresh plan that waits has the solver's rounding of
+    /// v̄ = 0, not 0, and counts as driving: its heading still matters to tracking, and
+    /// stopping a robot whose heading left it is what re-seeds a wedged robot.)
+    pub(crate) fn stands(&self, inputs: &[Input]) -> bool {
         self.cfg.kind == ControllerKind::DiDtmpc
             && self.cfg.model == RobotModel::Unicycle
-            && states
-                .iter()
-                .all(|s| (s[0] - first[0]).hypot(s[1] - first[1]) <= STAND_TOL)
+            && inputs.iter().all(|u| u[0] == 0.0)
     }
 
     /// The applied input of a fallback tick on `plan` from the measured state `x`:
@@ -80,7 +74,7 @@ impl Controller {
     pub(crate) fn control_for(&self, x: &State, plan: &Plan) -> Input {
         let u_nominal = plan.inputs.first().copied().unwrap_or([0.0; 3]);
         match plan.states.first() {
-            Some(nominal) if self.stands(&plan.states) => self.station_keep(x, nominal, &u_nominal),
+            Some(nominal) if self.stands(&plan.inputs) => self.station_keep(x, nominal, &u_nominal),
             Some(nominal) => self.apply(x, nominal, &u_nominal),
             None => self.u_set.saturate([0.0; 3]),
         }
