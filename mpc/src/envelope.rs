@@ -22,9 +22,8 @@ const REG_DELTA: f64 = 1e-7;
 #[derive(Debug, Clone)]
 pub struct Envelope {
     n: usize,
-    /// perm[k] = original index of position k; iperm its inverse.
+    /// perm[k] = original index of position k.
     perm: Vec<usize>,
-    iperm: Vec<usize>,
     /// Row k (permuted) stores columns first[k]..k at env[start[k]..start[k + 1]].
     first: Vec<usize>,
     start: Vec<usize>,
@@ -126,7 +125,6 @@ impl Envelope {
         Self {
             n,
             perm,
-            iperm,
             first,
             env: vec![0.0; start[n]],
             start,
@@ -213,7 +211,6 @@ impl Envelope {
         for k in 0..n {
             b[self.perm[k]] = self.work[k];
         }
-        let _ = &self.iperm;
     }
 }
 

@@ -149,9 +149,9 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 impl Ipm {
     /// Builds the solver for the pattern `(rows[i], cols[i])` of A (emission order; no
-    /// duplicates) with `n` columns and the given cones, or None when the reduced system
-    /// cannot be ordered (it always can for a valid pattern).
-    pub fn new(n: usize, cones: Cones, rows: &[usize], cols: &[usize]) -> Option<Self> {
+    /// duplicates) with `n` columns and the given cones (the caller checks the pattern
+    /// against `n` and the row count first).
+    pub fn new(n: usize, cones: Cones, rows: &[usize], cols: &[usize]) -> Self {
         let m = cones.rows();
         let (m0, m1, nsoc) = (cones.zero, cones.nonneg, cones.soc3);
         let mut row_start = vec![0usize; m + 1];
@@ -254,7 +254,7 @@ impl Ipm {
         signs.extend(std::iter::repeat_n(-1i8, m0));
         let ldl = Envelope::new(&kkt_colptr, &kkt_rowval, &signs);
         let mi = m - m0;
-        Some(Self {
+        Self {
             n,
             m0,
             m1,
@@ -301,7 +301,7 @@ impl Ipm {
             sol: vec![0.0; nk],
             tmp_m: vec![0.0; mi],
             tmp_n: vec![0.0; n],
-        })
+        }
     }
 
     /// out = A_rows(r0..r1) · x (out has r1 − r0 entries).

@@ -437,15 +437,10 @@ impl SparseQp {
     }
 
     fn solve_ipm(&mut self) -> Result<QpStatus, QpError> {
-        if self.ipm.is_none() {
-            self.ipm = Some(
-                Ipm::new(self.n, self.cones, &self.asm.rows, &self.asm.cols)
-                    .ok_or_else(|| QpError::Solver("reduced KKT system not ordered".into()))?,
-            );
-        }
-        let Some(ipm) = self.ipm.as_mut() else {
-            return Err(QpError::Pattern);
-        };
+        let (n, cones, asm) = (self.n, self.cones, &self.asm);
+        let ipm = self
+            .ipm
+            .get_or_insert_with(|| Ipm::new(n, cones, &asm.rows, &asm.cols));
         let s = &self.settings;
         let settings = IpmSettings {
             tol_gap_abs: s.tol_gap_abs,
