@@ -207,6 +207,47 @@ fn bench_prints_median_p99_max_of_both_stages() {
     assert!(text(&o.stderr).contains("ticks"));
 }
 
+/// `fleet sim --solver` replaces the scenario's `solver` key for the run (the summary's
+/// configuration says which one ran) and refuses a name it does not know.
+#[test]
+fn sim_takes_the_qp_solver_from_the_command_line() {
+    let dir = scratch("cli-sim-solver");
+    let scenario = write(&dir, "small.toml", SMALL);
+    let out = dir.join("out");
+    let o = fleet(&[
+        "sim",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--solver",
+        "ipm",
+    ]);
+    assert!(o.status.success(), "stderr: {}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("ipm QP solver"),
+        "{}",
+        text(&o.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["config"]["solver"], "ipm");
+    let o = fleet(&[
+        "sim",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--solver",
+        "osqp",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("unknown QP solver \"osqp\""),
+        "{}",
+        text(&o.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Tables II and III: `fleet sim` on each case-study-2 file prints the paper's rows and
 /// tubefleet's, labelled as such: this run (DI-DTMPC) and the same file under the
 /// single-stage DMPC baseline, a cost per robot and a mean solve time each. In the DMPC
@@ -273,8 +314,8 @@ fn sim_on_the_omni_files_prints_tables_two_and_three_with_the_dmpc_row() {
 }
 
 /// `fleet table --save-failed DIR` writes each failed row as a scenario file that `fleet
-/// sim` reads back as the row's scenario. The base lasts 0.4 s, less than the 1.4 s its
-/// robots need at top speed, so every row fails.
+/// sim` reads back as the row's scenario, `--solver` included. The base lasts 0.4 s, less
+/// than the 1.4 s its robots need at top speed, so every row fails.
 #[test]
 fn table_saves_the_scenarios_of_failed_rows() {
     let dir = scratch("cli-table");
@@ -295,9 +336,12 @@ fn table_saves_the_scenarios_of_failed_rows() {
         "0",
         "--save-failed",
         saved.to_str().unwrap(),
+        "--solver",
+        "ipm",
     ]);
     assert_eq!(o.status.code(), Some(3), "stderr: {}", text(&o.stderr));
     let stderr = text(&o.stderr);
+    assert!(stderr.contains("(ipm QP solver)"), "{stderr}");
     let mut files: Vec<String> = std::fs::read_dir(&saved)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
@@ -316,6 +360,7 @@ fn table_saves_the_scenarios_of_failed_rows() {
     let s = tubefleet_agent::scenario::Scenario::from_file(&seed_file).unwrap();
     let mut expected = tubefleet_agent::scenario::Scenario::from_file(&base).unwrap();
     expected.seed = 1;
+    expected.solver = tubefleet_agent::scenario::Backend::Ipm;
     assert_eq!(s, expected);
     // The ten-times-disturbance row: the bound and the longer run survive the round trip.
     let ten = files.iter().find(|f| f.contains("10x")).unwrap();

@@ -87,6 +87,9 @@ enum Command {
         /// The outcome is the same for any count.
         #[arg(long)]
         threads: Option<NonZeroUsize>,
+        /// QP solver, instead of the scenario's `solver` key: clarabel or ipm.
+        #[arg(long, value_parser = parse_backend)]
+        solver: Option<tubefleet_agent::scenario::Backend>,
     },
     /// Run the fleet as processes (loopback simulator, gateway, agent per robot) over Zenoh.
     Run {
@@ -174,6 +177,9 @@ enum Command {
         /// rerun it with `fleet sim` and look at its plots.
         #[arg(long, value_name = "DIR")]
         save_failed: Option<PathBuf>,
+        /// QP solver, instead of the scenario's `solver` key: clarabel or ipm.
+        #[arg(long, value_parser = parse_backend)]
+        solver: Option<tubefleet_agent::scenario::Backend>,
     },
 }
 
@@ -243,17 +249,19 @@ fn sim_cmd(
     strict: bool,
     live: Option<std::net::SocketAddr>,
     opts: SimOptions,
+    solver: Option<tubefleet_agent::scenario::Backend>,
 ) -> Result<ExitCode, CliError> {
-    let s = Scenario::from_file(path).map_err(|e| CliError::scenario(path, e))?;
+    let s = load_scenario(path, solver)?;
     let loss = if opts.plan_loss > 0.0 {
         format!(", {:.0} % of plans lost", 100.0 * opts.plan_loss)
     } else {
         String::new()
     };
     eprintln!(
-        "fleet sim: {} ({}), {} robots, {} ticks of {} s{loss} ...",
+        "fleet sim: {} ({}, {} QP solver), {} robots, {} ticks of {} s{loss} ...",
         s.name,
         report::controller_name(s.controller),
+        s.solver.name(),
         s.robots.len(),
         s.ticks(),
         s.dt
@@ -316,6 +324,19 @@ fn sim_cmd(
     })
 }
 
+/// The scenario at `path`, with its QP solver replaced by `solver` when given (the
+/// `--solver` flag of `sim`, `bench` and `table`).
+fn load_scenario(
+    path: &std::path::Path,
+    solver: Option<tubefleet_agent::scenario::Backend>,
+) -> Result<Scenario, CliError> {
+    let mut s = Scenario::from_file(path).map_err(|e| CliError::scenario(path, e))?;
+    if let Some(solver) = solver {
+        s.solver = solver;
+    }
+    Ok(s)
+}
+
 /// A `--solver` value.
 fn parse_backend(name: &str) -> Result<tubefleet_agent::scenario::Backend, String> {
     tubefleet_agent::scenario::Backend::from_name(name)
@@ -330,10 +351,7 @@ fn bench_cmd(
     threads: Option<NonZeroUsize>,
     solver: Option<tubefleet_agent::scenario::Backend>,
 ) -> Result<ExitCode, CliError> {
-    let mut s = Scenario::from_file(path).map_err(|e| CliError::scenario(path, e))?;
-    if let Some(solver) = solver {
-        s.solver = solver;
-    }
+    let s = load_scenario(path, solver)?;
     let r = bench::run(&s, BenchOptions { ticks, robots }, threads)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&r)?);
@@ -347,12 +365,18 @@ fn table_cmd(
     path: &std::path::Path,
     opts: acceptance::TableOptions,
     save_failed: Option<&std::path::Path>,
+    solver: Option<tubefleet_agent::scenario::Backend>,
 ) -> Result<ExitCode, CliError> {
-    let s = Scenario::from_file(path).map_err(|e| CliError::scenario(path, e))?;
+    let s = load_scenario(path, solver)?;
     if let Some(dir) = save_failed {
         std::fs::create_dir_all(dir)
             .map_err(|e| CliError(format!("{}: {e}", dir.display()).into()))?;
     }
+    eprintln!(
+        "fleet table: every row from {} ({} QP solver)",
+        path.display(),
+        s.solver.name()
+    );
     let started = Instant::now();
     let mut write_error = None;
     let rows = acceptance::table(&s, opts, |r| {
@@ -532,6 +556,7 @@ fn main() -> Result<ExitCode, CliError> {
             warm_start_every,
             plan_loss,
             threads,
+            solver,
         } => sim_cmd(
             &scenario,
             &out,
@@ -546,6 +571,7 @@ fn main() -> Result<ExitCode, CliError> {
                 threads,
                 ..SimOptions::default()
             },
+            solver,
         ),
         Command::Bench {
             scenario,
@@ -563,6 +589,7 @@ fn main() -> Result<ExitCode, CliError> {
             loss,
             threads,
             save_failed,
+            solver,
         } => table_cmd(
             &scenario,
             acceptance::TableOptions {
@@ -573,6 +600,7 @@ fn main() -> Result<ExitCode, CliError> {
                 threads,
             },
             save_failed.as_deref(),
+            solver,
         ),
         Command::Run {
             live_view,
