@@ -325,8 +325,8 @@ pub fn random_fleet(base: &Scenario, seed: u64) -> Result<Scenario, ScenarioErro
     Ok(s)
 }
 
-/// The table as text: one line per row, then the held-tick share per swap size and a
-/// count of passing rows per family.
+/// The table as text: one line per row (the held-tick share of each lossy swap size is its
+/// `held` column), then the count of passing rows and of rows safe at the samples.
 pub fn render(rows: &[Row]) -> String {
     use std::fmt::Write as _;
     let mut o = String::new();
