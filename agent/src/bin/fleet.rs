@@ -87,9 +87,8 @@ enum Command {
         /// The outcome is the same for any count.
         #[arg(long)]
         threads: Option<NonZeroUsize>,
-        /// QP solver, instead of the scenario's `solver` key: clarabel or ipm.
-        #[arg(long, value_parser = parse_backend)]
-        solver: Option<tubefleet_agent::scenario::Backend>,
+        #[command(flatten)]
+        solver: SolverArg,
     },
     /// Run the fleet as processes (loopback simulator, gateway, agent per robot) over Zenoh.
     Run {
@@ -146,9 +145,8 @@ enum Command {
         /// The outcome is the same for any count.
         #[arg(long)]
         threads: Option<NonZeroUsize>,
-        /// QP solver, instead of the scenario's `solver` key: clarabel or ipm.
-        #[arg(long, value_parser = parse_backend)]
-        solver: Option<tubefleet_agent::scenario::Backend>,
+        #[command(flatten)]
+        solver: SolverArg,
     },
     /// The controller's acceptance table, in lock step: paper-sim seeds, antipodal swaps
     /// (lossless and lossy), random fleets, ten times the disturbance. One line per
@@ -177,10 +175,17 @@ enum Command {
         /// rerun it with `fleet sim` and look at its plots.
         #[arg(long, value_name = "DIR")]
         save_failed: Option<PathBuf>,
-        /// QP solver, instead of the scenario's `solver` key: clarabel or ipm.
-        #[arg(long, value_parser = parse_backend)]
-        solver: Option<tubefleet_agent::scenario::Backend>,
+        #[command(flatten)]
+        solver: SolverArg,
     },
+}
+
+/// `--solver` of `sim`, `bench` and `table`.
+#[derive(Debug, clap::Args)]
+struct SolverArg {
+    /// QP solver, instead of the scenario's `solver` key: clarabel or ipm.
+    #[arg(long = "solver", value_parser = parse_backend)]
+    name: Option<tubefleet_agent::scenario::Backend>,
 }
 
 /// An error for `main` to return: printed by its `Display` (with causes), not `Debug`.
@@ -571,7 +576,7 @@ fn main() -> Result<ExitCode, CliError> {
                 threads,
                 ..SimOptions::default()
             },
-            solver,
+            solver.name,
         ),
         Command::Bench {
             scenario,
@@ -580,7 +585,7 @@ fn main() -> Result<ExitCode, CliError> {
             json,
             threads,
             solver,
-        } => bench_cmd(&scenario, ticks, robots, json, threads, solver),
+        } => bench_cmd(&scenario, ticks, robots, json, threads, solver.name),
         Command::Table {
             scenario,
             seeds,
@@ -600,7 +605,7 @@ fn main() -> Result<ExitCode, CliError> {
                 threads,
             },
             save_failed.as_deref(),
-            solver,
+            solver.name,
         ),
         Command::Run {
             live_view,
