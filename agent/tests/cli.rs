@@ -214,14 +214,17 @@ fn sim_takes_the_qp_solver_from_the_command_line() {
     let dir = scratch("cli-sim-solver");
     let scenario = write(&dir, "small.toml", SMALL);
     let out = dir.join("out");
-    let o = fleet(&[
-        "sim",
-        scenario.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--solver",
-        "ipm",
-    ]);
+    let sim_with = |solver: &str| {
+        fleet(&[
+            "sim",
+            scenario.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--solver",
+            solver,
+        ])
+    };
+    let o = sim_with("ipm");
     assert!(o.status.success(), "stderr: {}", text(&o.stderr));
     assert!(
         text(&o.stderr).contains("ipm QP solver"),
@@ -231,14 +234,7 @@ fn sim_takes_the_qp_solver_from_the_command_line() {
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["config"]["solver"], "ipm");
-    let o = fleet(&[
-        "sim",
-        scenario.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--solver",
-        "osqp",
-    ]);
+    let o = sim_with("osqp");
     assert!(!o.status.success());
     assert!(
         text(&o.stderr).contains("unknown QP solver \"osqp\""),
