@@ -29,6 +29,8 @@ pub struct Envelope {
     start: Vec<usize>,
     env: Vec<f64>,
     d: Vec<f64>,
+    /// 1 / D: the factor's rows and the solves multiply by it instead of dividing.
+    dinv: Vec<f64>,
     sign: Vec<f64>,
     /// Per input entry (upper-triangle CSC order): where its value goes, diagonal
     /// entries as `usize::MAX - k`.
@@ -129,6 +131,7 @@ impl Envelope {
             env: vec![0.0; start[n]],
             start,
             d: vec![0.0; n],
+            dinv: vec![0.0; n],
             sign,
             dest,
             work: vec![0.0; n],
@@ -154,6 +157,7 @@ impl Envelope {
         }
         for i in 0..self.n {
             let (fi, si) = (self.first[i], self.start[i]);
+            let mut di = self.d[i];
             // Row i of L: L[i][j] = (A[i][j] − Σ_k L[i][k] D[k] L[j][k]) / D[j] for
             // k from max(first i, first j) to j − 1; `work` holds L[i][k] D[k].
             for j in fi..i {
@@ -165,11 +169,9 @@ impl Envelope {
                 acc -= li.iter().zip(lj).map(|(a, b)| a * b).sum::<f64>();
                 // acc is L[i][j] D[j].
                 self.work[j] = acc;
-                self.env[si + (j - fi)] = acc / self.d[j];
-            }
-            let mut di = self.d[i];
-            for j in fi..i {
-                di -= self.work[j] * self.env[si + (j - fi)];
+                let l = acc * self.dinv[j];
+                self.env[si + (j - fi)] = l;
+                di -= acc * l;
             }
             if !di.is_finite() {
                 return false;
@@ -178,6 +180,7 @@ impl Envelope {
                 di = REG_DELTA * self.sign[i];
             }
             self.d[i] = di;
+            self.dinv[i] = 1.0 / di;
         }
         true
     }
@@ -195,8 +198,8 @@ impl Envelope {
             let s: f64 = row.iter().zip(&self.work[fi..i]).map(|(a, b)| a * b).sum();
             self.work[i] -= s;
         }
-        for i in 0..n {
-            self.work[i] /= self.d[i];
+        for (w, di) in self.work.iter_mut().zip(&self.dinv) {
+            *w *= di;
         }
         // Lᵀ x = y.
         for i in (0..n).rev() {

@@ -306,22 +306,26 @@ impl Ipm {
 
     /// out = A_rows(r0..r1) · x (out has r1 − r0 entries).
     fn rows_mul(&self, a: &[f64], r0: usize, r1: usize, x: &[f64], out: &mut [f64]) {
-        for r in r0..r1 {
+        for (o, se) in out[..r1 - r0]
+            .iter_mut()
+            .zip(self.row_start[r0..=r1].windows(2))
+        {
+            let (e0, e1) = (se[0], se[1]);
             let mut acc = 0.0;
-            for e in self.row_start[r]..self.row_start[r + 1] {
-                acc += a[e] * x[self.row_col[e]];
+            for (v, &c) in a[e0..e1].iter().zip(&self.row_col[e0..e1]) {
+                acc += v * x[c];
             }
-            out[r - r0] = acc;
+            *o = acc;
         }
     }
 
     /// out += A_rows(r0..r1)ᵀ · w.
     fn rows_tmul(&self, a: &[f64], r0: usize, r1: usize, w: &[f64], out: &mut [f64]) {
-        for r in r0..r1 {
-            let wr = w[r - r0];
+        for (&wr, se) in w[..r1 - r0].iter().zip(self.row_start[r0..=r1].windows(2)) {
             if wr != 0.0 {
-                for e in self.row_start[r]..self.row_start[r + 1] {
-                    out[self.row_col[e]] += a[e] * wr;
+                let (e0, e1) = (se[0], se[1]);
+                for (v, &c) in a[e0..e1].iter().zip(&self.row_col[e0..e1]) {
+                    out[c] += v * wr;
                 }
             }
         }
@@ -466,12 +470,17 @@ impl Ipm {
     /// The largest step ≤ 1 that keeps s + α ds and z + α dz in the cones.
     fn max_step(&self) -> f64 {
         let mut alpha: f64 = 1.0;
-        for i in 0..self.m1 {
-            if self.ds[i] < 0.0 {
-                alpha = alpha.min(-self.s[i] / self.ds[i]);
+        // A division only where the row limits the step below the current alpha.
+        for ((&s, &ds), (&z, &dz)) in self.s[..self.m1]
+            .iter()
+            .zip(&self.ds[..self.m1])
+            .zip(self.z[..self.m1].iter().zip(&self.dz[..self.m1]))
+        {
+            if s + alpha * ds < 0.0 {
+                alpha = alpha.min(-s / ds);
             }
-            if self.dz[i] < 0.0 {
-                alpha = alpha.min(-self.z[i] / self.dz[i]);
+            if z + alpha * dz < 0.0 {
+                alpha = alpha.min(-z / dz);
             }
         }
         for c in 0..self.nsoc {
