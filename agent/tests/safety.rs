@@ -57,6 +57,12 @@ fn debug_scenario() -> Scenario {
     if let Some(seed) = std::env::var("SEED").ok().and_then(|v| v.parse().ok()) {
         s.seed = seed;
     }
+    if let Ok(name) = std::env::var("SOLVER") {
+        s.solver = tubefleet_mpc::Backend::ALL
+            .into_iter()
+            .find(|b| b.name() == name)
+            .unwrap_or_else(|| panic!("SOLVER={name}: not a QP solver"));
+    }
     s
 }
 
@@ -818,7 +824,8 @@ fn thread_cpu_ms() -> f64 {
 }
 
 /// Per-robot per-tick solve time on the CPU (not wall clock), Stage 1, Stage 2 and both,
-/// and the mean interior-point iterations, for `SCN`/`SEED` (default paper-sim, seed 1).
+/// and the mean interior-point iterations, for `SCN`/`SEED`/`SOLVER` (default paper-sim,
+/// seed 1, the scenario's solver).
 /// `cargo test -p tubefleet-agent --test safety -- --ignored --nocapture --exact cpu_timing`
 #[test]
 #[ignore]
