@@ -13,7 +13,9 @@
 //! 3. Stage 1, Stage 2 (neighbours per the table's rules), control law — except at the
 //!    agent's first tick with a pose, which announces a stationary plan and commands
 //!    zero, so that every pair holds a pair of plans before anyone moves (also after a
-//!    restart); before its first pose the agent publishes no plan and commands zero.
+//!    restart); before its first pose the agent publishes no plan and commands zero,
+//!    and warns when none has come 5 s after start (again each time the wait doubles):
+//!    an agent whose gateway is outside the mesh is not silent.
 //!    The two stages have the scenario's `solve_budget` on the monotonic clock
 //!    ([`crate::realtime`], "The solve budget"): a stage that runs out keeps the best
 //!    plan that passed its checks or falls back (`OverBudget`); each tick over the
@@ -93,6 +95,9 @@ const RECENT_SOLVES: usize = 5;
 
 /// Allowance for the `cmd` hop from agent to gateway to wheels [µs].
 const COMMAND_HOP_US: u64 = 2_000;
+/// Seconds without any pose since start before the agent warns that its gateway (or pose
+/// source) has not been heard; again each time the wait has doubled.
+const NO_POSE_WARNING_S: f64 = 5.0;
 
 /// Default [`NodeOptions::plan_grace_ms`]: 40 ms, a fifth of paper-sim's period. A
 /// neighbour whose plan is late constrains this robot from an older plan (the
@@ -255,7 +260,7 @@ pub async fn run(
     };
     let source = opts.pose_source;
     let _pose = session
-        .declare_subscriber(pose_key)
+        .declare_subscriber(pose_key.clone())
         .callback(move |s| {
             let bytes = s.payload().to_bytes();
             let pose = match source {
@@ -320,6 +325,10 @@ pub async fn run(
     // commands are newer than its predecessor's at the gateway.
     let mut seq: u32 = (now_unix_us() / 1000) as u32;
     let mut waiting_logged = false;
+    // While no pose has come: when to say so loudly (seconds since start, doubling).
+    let started = std::time::Instant::now();
+    let mut no_pose_warn_at = NO_POSE_WARNING_S;
+    let mut ever_posed = false;
     let mut counters = proto::Counters::default();
     let mut over_budget_ticks: u64 = 0;
     let budget_ms = scenario.solve_budget() * 1e3;
@@ -429,6 +438,7 @@ pub async fn run(
         }
         // State estimate.
         let fresh = odom.filter(|(_, at, _)| now_unix_us().saturating_sub(*at) <= 2 * dt_us);
+        ever_posed |= fresh.is_some();
         if fresh.is_none() && ctl.previous_plan().is_none() {
             // No pose yet (just started, or restarted while the robot stood elsewhere
             // than its scenario start): nothing to announce. A plan at a guessed pose
@@ -438,6 +448,17 @@ pub async fn run(
             if !waiting_logged {
                 tracing::info!(robot = spec.id, "waiting for a first pose");
                 waiting_logged = true;
+            }
+            let waited = started.elapsed().as_secs_f64();
+            if !ever_posed && waited >= no_pose_warn_at {
+                tracing::warn!(
+                    robot = spec.id,
+                    key = %pose_key,
+                    "no pose in {waited:.0} s since start: is this robot's gateway (or pose \
+                     source) running, and in this fleet's Zenoh mesh (fleet name, \
+                     certificates, endpoints)? No plan is published and the command is zero"
+                );
+                no_pose_warn_at *= 2.0;
             }
             first_k = k + 1;
             seq = seq.wrapping_add(1);

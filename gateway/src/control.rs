@@ -51,7 +51,17 @@ pub enum TimeoutEvent {
     },
     /// Commands are fresh again.
     Resumed,
+    /// No command at all in `after` seconds since start: the agent has not been heard
+    /// (not running, or not in this fleet's Zenoh mesh). First after
+    /// [`FIRST_CMD_WARNING`], then each time that wait has doubled.
+    NeverCommanded {
+        /// Seconds since start.
+        after: f64,
+    },
 }
+
+/// Seconds without any command since start before [`TimeoutEvent::NeverCommanded`].
+pub const FIRST_CMD_WARNING: f64 = 5.0;
 
 /// Gateway core.
 #[derive(Debug, Clone)]
@@ -71,6 +81,8 @@ pub struct GatewayCore {
     last_tick: Option<f64>,
     timed_out: bool,
     start: f64,
+    /// Since-start time of the next [`TimeoutEvent::NeverCommanded`].
+    never_warn_at: f64,
     odom: Odometry,
     odom_seq: u32,
     estop: EstopLatch,
@@ -102,6 +114,7 @@ impl GatewayCore {
             last_tick: None,
             timed_out: true,
             start: now,
+            never_warn_at: FIRST_CMD_WARNING,
             odom,
             odom_seq: 0,
             estop: EstopLatch::new(proto::fleet_tag(&cfg.fleet)),
@@ -181,6 +194,10 @@ impl GatewayCore {
         let since = now - self.last_cmd_time.unwrap_or(self.start);
         let fresh = self.last_cmd_time.is_some() && since < self.timeout;
         let mut event = None;
+        if self.last_cmd_time.is_none() && since >= self.never_warn_at {
+            event = Some(TimeoutEvent::NeverCommanded { after: since });
+            self.never_warn_at *= 2.0;
+        }
         let twist = if fresh {
             if self.timed_out {
                 self.timed_out = false;

@@ -111,6 +111,13 @@ pub async fn run_with<T: Transport, C: Into<proto::OmniCmd> + Send>(
                         cfg.timing.command_timeout
                     ),
                     Some(TimeoutEvent::Resumed) => tracing::info!(robot = cfg.robot, "commands resumed"),
+                    Some(TimeoutEvent::NeverCommanded { after }) => tracing::warn!(
+                        robot = cfg.robot,
+                        key = %proto::keys::cmd(&cfg.fleet, cfg.robot),
+                        "no cmd from this robot's agent in {after:.0} s since start: is the agent \
+                         running, and in this fleet's Zenoh mesh (fleet name, certificates, \
+                         endpoints)? The wheels stay at zero"
+                    ),
                     None => {}
                 }
                 if let Err(e) = transport.send(t.wheels).await {

@@ -176,3 +176,37 @@ fn an_estop_or_a_motor_fault_stops_at_once_holds_against_commands_and_resumes_fr
     );
     assert_eq!(run_to(&mut core, 203).twist, (0.0, 0.0));
 }
+
+/// A gateway whose agent is never heard says so, at 5 s since start and each time the
+/// wait has doubled, with the wheels at zero; once a command has come, never.
+#[test]
+fn a_gateway_that_never_hears_its_agent_warns_at_5_10_and_20_s_and_not_after_a_command() {
+    let cfg = common::config("");
+    let period = cfg.timing.control_period;
+    let mut core = GatewayCore::new(&cfg, 100.0);
+    let mut warned = Vec::new();
+    let mut k = 0u32;
+    while period * f64::from(k) <= 25.0 {
+        let t = core.tick(100.0 + period * f64::from(k));
+        assert_eq!(t.twist, (0.0, 0.0));
+        assert_eq!(t.wheels[0], 0.0);
+        if let Some(TimeoutEvent::NeverCommanded { after }) = t.event {
+            warned.push(after);
+        }
+        k += 1;
+    }
+    assert_eq!(warned.len(), 3, "{warned:?}");
+    for (w, at) in warned.iter().zip([5.0, 10.0, 20.0]) {
+        assert!(*w >= at - 1e-9 && *w < at + period, "{warned:?}");
+    }
+    let mut core = GatewayCore::new(&cfg, 0.0);
+    assert!(core.on_cmd(0.1, &common::cmd(1, 0.1, 0.0)));
+    for k in 1..2000u32 {
+        let t = core.tick(period * f64::from(k));
+        assert!(
+            !matches!(t.event, Some(TimeoutEvent::NeverCommanded { .. })),
+            "at {}",
+            period * f64::from(k)
+        );
+    }
+}

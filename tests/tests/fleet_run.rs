@@ -390,3 +390,75 @@ fn ctrl_c_stops_the_run_and_leaves_no_process_behind() {
     );
     assert_no_children_left(&pids);
 }
+
+/// A robot whose agent and gateway never meet (here neither scouts nor has an endpoint,
+/// as when one of them is outside the fleet's TLS mesh) is not a silent robot: five
+/// seconds after start the agent warns that no pose came on its `odom` key (it publishes
+/// no plan and commands zero) and the gateway that no command came on its `cmd` key (its
+/// wheels stay at zero); both stop cleanly on SIGTERM.
+#[test]
+fn an_agent_and_a_gateway_that_never_meet_each_warn_after_five_seconds() {
+    use nix::sys::signal::{kill, Signal};
+    use nix::unistd::Pid;
+    let out = scratch("never-meet");
+    let ws = tubefleet_tests::workspace();
+    let scenario = ws.join("deploy/scenarios/paper-sim.toml");
+    let gateway_cfg = ws.join("deploy/config/gateway.toml");
+    let start = |name: &str, args: &[&std::ffi::OsStr]| {
+        let log = std::fs::File::create(out.join(format!("{name}.log"))).expect("log file");
+        std::process::Command::new(tubefleet_tests::bin_dir().join(name))
+            .args(args)
+            .env("RUST_LOG", "info,zenoh=warn")
+            .stdout(log.try_clone().expect("log file"))
+            .stderr(log)
+            .spawn()
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+    };
+    let os = std::ffi::OsStr::new;
+    let agent = start(
+        "agent",
+        &[
+            os("--scenario"),
+            scenario.as_os_str(),
+            os("--id"),
+            os("1"),
+            os("--no-multicast-scouting"),
+        ],
+    );
+    let gateway = start(
+        "gateway",
+        &[
+            os("--config"),
+            gateway_cfg.as_os_str(),
+            os("--loopback"),
+            os("--no-multicast-scouting"),
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(6500));
+    for c in [&agent, &gateway] {
+        let pid = Pid::from_raw(i32::try_from(c.id()).expect("pid"));
+        kill(pid, Signal::SIGTERM).expect("SIGTERM");
+    }
+    let (a, g) = (
+        wait(agent, Duration::from_secs(30)),
+        wait(gateway, Duration::from_secs(30)),
+    );
+    let log =
+        |name: &str| std::fs::read_to_string(out.join(format!("{name}.log"))).unwrap_or_default();
+    let (alog, glog) = (log("agent"), log("gateway"));
+    assert!(a.success(), "agent: {a:?}\n{alog}");
+    assert!(g.success(), "gateway: {g:?}\n{glog}");
+    assert!(
+        alog.contains("no pose in 5 s since start") && alog.contains("tubefleet/paper-sim/1/odom"),
+        "agent log:\n{alog}"
+    );
+    assert!(
+        glog.contains("no cmd from this robot's agent in 5 s since start")
+            && glog.contains("tubefleet/paper-sim/1/cmd"),
+        "gateway log:\n{glog}"
+    );
+    assert!(
+        !alog.contains("no pose in 10 s") && !glog.contains("in 10 s since start"),
+        "a second warning before 10 s:\n{alog}\n{glog}"
+    );
+}
