@@ -35,13 +35,14 @@ pub struct Tick {
     pub twist: (f64, f64),
     /// Limited lateral velocity behind them (0 for a differential drive).
     pub vy: f64,
-    /// Whether this tick entered or left the command timeout.
+    /// Whether this tick entered or left the command timeout, or found the agent still
+    /// unheard since start.
     pub event: Option<TimeoutEvent>,
     /// Whether an e-stop or a motor fault holds the wheels at zero.
     pub held: bool,
 }
 
-/// Changes of the command-timeout state (for the log).
+/// Changes of the command-timeout state, and an agent never heard (for the log).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TimeoutEvent {
     /// No fresh command for `after` seconds: commanding zero.
