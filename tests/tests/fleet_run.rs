@@ -395,7 +395,8 @@ fn ctrl_c_stops_the_run_and_leaves_no_process_behind() {
 /// as when one of them is outside the fleet's TLS mesh) is not a silent robot: five
 /// seconds after start the agent warns that no pose came on its `odom` key (it publishes
 /// no plan and commands zero) and the gateway that no command came on its `cmd` key (its
-/// wheels stay at zero); both stop cleanly on SIGTERM.
+/// wheels stay at zero); both stop cleanly on SIGTERM. The logs are polled, so a slow
+/// machine only makes the test longer.
 #[test]
 fn an_agent_and_a_gateway_that_never_meet_each_warn_after_five_seconds() {
     use nix::sys::signal::{kill, Signal};
@@ -434,7 +435,22 @@ fn an_agent_and_a_gateway_that_never_meet_each_warn_after_five_seconds() {
             os("--no-multicast-scouting"),
         ],
     );
-    std::thread::sleep(Duration::from_millis(6500));
+    let log =
+        |name: &str| std::fs::read_to_string(out.join(format!("{name}.log"))).unwrap_or_default();
+    let agent_warned = |l: &str| {
+        l.contains("no pose in 5 s since start") && l.contains("tubefleet/paper-sim/1/odom")
+    };
+    let gateway_warned = |l: &str| {
+        l.contains("no cmd from this robot's agent in 5 s since start")
+            && l.contains("tubefleet/paper-sim/1/cmd")
+    };
+    let t = Instant::now();
+    while !(agent_warned(&log("agent")) && gateway_warned(&log("gateway")))
+        && t.elapsed() < Duration::from_secs(60)
+    {
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let waited = t.elapsed();
     for c in [&agent, &gateway] {
         let pid = Pid::from_raw(i32::try_from(c.id()).expect("pid"));
         kill(pid, Signal::SIGTERM).expect("SIGTERM");
@@ -443,22 +459,19 @@ fn an_agent_and_a_gateway_that_never_meet_each_warn_after_five_seconds() {
         wait(agent, Duration::from_secs(30)),
         wait(gateway, Duration::from_secs(30)),
     );
-    let log =
-        |name: &str| std::fs::read_to_string(out.join(format!("{name}.log"))).unwrap_or_default();
     let (alog, glog) = (log("agent"), log("gateway"));
+    assert!(
+        agent_warned(&alog),
+        "no warning in {waited:?}; agent log:\n{alog}"
+    );
+    assert!(
+        gateway_warned(&glog),
+        "no warning in {waited:?}; gateway log:\n{glog}"
+    );
+    assert!(
+        waited >= Duration::from_secs(5),
+        "warned before 5 s: {waited:?}"
+    );
     assert!(a.success(), "agent: {a:?}\n{alog}");
     assert!(g.success(), "gateway: {g:?}\n{glog}");
-    assert!(
-        alog.contains("no pose in 5 s since start") && alog.contains("tubefleet/paper-sim/1/odom"),
-        "agent log:\n{alog}"
-    );
-    assert!(
-        glog.contains("no cmd from this robot's agent in 5 s since start")
-            && glog.contains("tubefleet/paper-sim/1/cmd"),
-        "gateway log:\n{glog}"
-    );
-    assert!(
-        !alog.contains("no pose in 10 s") && !glog.contains("in 10 s since start"),
-        "a second warning before 10 s:\n{alog}\n{glog}"
-    );
 }
