@@ -401,6 +401,9 @@ fn ctrl_c_stops_the_run_and_leaves_no_process_behind() {
 fn an_agent_and_a_gateway_that_never_meet_each_warn_after_five_seconds() {
     use nix::sys::signal::{kill, Signal};
     use nix::unistd::Pid;
+    // Not a fleet, but two more processes on the cores: the real-time fleets of the
+    // other tests keep them to themselves.
+    let _g = one_fleet_at_a_time();
     let out = scratch("never-meet");
     let ws = tubefleet_tests::workspace();
     let scenario = ws.join("deploy/scenarios/paper-sim.toml");
