@@ -326,7 +326,7 @@ pub async fn run(
     let mut seq: u32 = (now_unix_us() / 1000) as u32;
     let mut waiting_logged = false;
     // While no pose has come: when to say so loudly (seconds since start, doubling).
-    let started = std::time::Instant::now();
+    let started = Instant::now();
     let mut no_pose_warn_at = NO_POSE_WARNING_S;
     let mut ever_posed = false;
     let mut counters = proto::Counters::default();

@@ -102,6 +102,16 @@ pub fn read_json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&t).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
+/// Starts `cmd` with its stderr (where our binaries log) in the file `log` and its stdout
+/// discarded.
+pub fn spawn_logged(cmd: &mut std::process::Command, log: &Path) -> std::process::Child {
+    let f = std::fs::File::create(log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
+    cmd.stdout(std::process::Stdio::null())
+        .stderr(f)
+        .spawn()
+        .unwrap_or_else(|e| panic!("start {:?}: {e}", cmd.get_program()))
+}
+
 /// Waits for `child` to exit and returns its status; past `limit` it is killed and the
 /// test fails.
 pub fn wait_child(

@@ -409,14 +409,12 @@ fn an_agent_and_a_gateway_that_never_meet_each_warn_after_five_seconds() {
     let scenario = ws.join("deploy/scenarios/paper-sim.toml");
     let gateway_cfg = ws.join("deploy/config/gateway.toml");
     let start = |name: &str, args: &[&std::ffi::OsStr]| {
-        let log = std::fs::File::create(out.join(format!("{name}.log"))).expect("log file");
-        std::process::Command::new(tubefleet_tests::bin_dir().join(name))
-            .args(args)
-            .env("RUST_LOG", "info,zenoh=warn")
-            .stdout(log.try_clone().expect("log file"))
-            .stderr(log)
-            .spawn()
-            .unwrap_or_else(|e| panic!("{name}: {e}"))
+        tubefleet_tests::spawn_logged(
+            std::process::Command::new(tubefleet_tests::bin_dir().join(name))
+                .args(args)
+                .env("RUST_LOG", "info,zenoh=warn"),
+            &out.join(format!("{name}.log")),
+        )
     };
     let os = std::ffi::OsStr::new;
     let agent = start(

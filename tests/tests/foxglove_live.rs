@@ -10,12 +10,13 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::Duration;
 
 use serde_json::Value;
 use tubefleet_tests::{
-    bin_dir, free_port, one_fleet_at_a_time, scenario_variant, scratch, wait_child as wait,
+    bin_dir, free_port, one_fleet_at_a_time, scenario_variant, scratch, spawn_logged,
+    wait_child as wait,
 };
 
 const CLIENT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/foxglove_client.py");
@@ -45,13 +46,10 @@ fn watch(py: &Path, url: &str, timeout_s: u32, extra: &[&str]) -> Value {
 
 /// Starts `fleet ARGS` with its stderr in `out/fleet.log`.
 fn start_fleet(out: &Path, args: &[&std::ffi::OsStr]) -> Child {
-    let log = std::fs::File::create(out.join("fleet.log")).expect("log file");
-    Command::new(bin_dir().join("fleet"))
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(log)
-        .spawn()
-        .expect("start fleet")
+    spawn_logged(
+        Command::new(bin_dir().join("fleet")).args(args),
+        &out.join("fleet.log"),
+    )
 }
 
 /// Every robot of 1..=4 sent finite poses in `world` that moved by more than `min_move`

@@ -12,7 +12,7 @@
 //! arrived.
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
@@ -21,7 +21,7 @@ use tubefleet_ros2::cdr::{Time, Twist};
 use tubefleet_ros2::convert::quaternion_from_yaw;
 use tubefleet_ros2::rmw::{self, Attachment, TypeInfo};
 use tubefleet_tests::{
-    bin_dir, free_port, one_fleet_at_a_time, read_json, scenario_variant, scratch,
+    bin_dir, free_port, one_fleet_at_a_time, read_json, scenario_variant, scratch, spawn_logged,
     wait_child as wait,
 };
 use zenoh::handlers::{RingChannel, RingChannelHandler};
@@ -47,14 +47,6 @@ fn bridge_bin() -> std::path::PathBuf {
         assert!(st.success() && b.exists(), "cannot build {}", b.display());
     }
     b
-}
-
-fn spawn(cmd: &mut Command, log: &Path) -> Child {
-    let f = std::fs::File::create(log).expect("log file");
-    cmd.stdout(Stdio::null())
-        .stderr(f)
-        .spawn()
-        .expect("start process")
 }
 
 /// Kills the child when the test ends, passed or not.
@@ -284,7 +276,7 @@ fn a_ros2_goal_pose_sends_a_robot_of_fleet_run_to_it_and_its_topics_decode() {
     let bridge_bin = bridge_bin();
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let fleet = spawn(
+    let fleet = spawn_logged(
         Command::new(bin_dir().join("fleet"))
             .arg("run")
             .arg(&scenario)
@@ -298,7 +290,7 @@ fn a_ros2_goal_pose_sends_a_robot_of_fleet_run_to_it_and_its_topics_decode() {
     let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
     let ros_port = free_port();
     let ros = rt.block_on(ros_router(ros_port));
-    let _bridge = Reap(spawn(
+    let _bridge = Reap(spawn_logged(
         Command::new(bridge_bin)
             .arg("--scenario")
             .arg(&scenario)
